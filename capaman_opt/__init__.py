@@ -8,11 +8,11 @@ from __future__ import annotations
 
 __version__ = "0.1.0"
 
-from .errors import CapamanError, InfeasibleError, InputError, SolverError
-from .limits import LimitCheck, Limits, check
-from .model import Evaluation, IKResult, Model
-from .motion import Cubic, Quintic, Sine, Table, Trajectory
-from .params import Load, Payload, Robot
+from capaman_opt.errors import CapamanError, InfeasibleError, InputError, SolverError
+from capaman_opt.limits import LimitCheck, Limits, check
+from capaman_opt.model import Evaluation, IKResult, Model
+from capaman_opt.model.params import Load, Payload, Robot
+from capaman_opt.motion import Cubic, Quintic, Sine, Table, Trajectory
 
 __all__ = [
     "CapamanError",

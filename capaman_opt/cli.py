@@ -13,8 +13,8 @@ import importlib
 import logging
 import sys
 
-from . import __version__
-from .errors import CapamanError
+from capaman_opt import __version__
+from capaman_opt.errors import CapamanError
 
 VERBS = ("simulate", "optimise", "quake", "bench")
 

@@ -15,8 +15,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from .errors import InputError
-from .model import Evaluation
+from capaman_opt.errors import InputError
+from capaman_opt.model.model import Evaluation
 
 DEG = math.pi / 180.0
 

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from .errors import InputError
+from capaman_opt.errors import InputError
 
 
 @dataclass(frozen=True)

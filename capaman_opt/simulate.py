@@ -11,11 +11,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import InputError
-from .limits import LimitCheck, Limits, check
-from .model import Evaluation, Model
-from .motion import MotionLaw, uniform_times
-from .problem_file import Problem
+from capaman_opt.errors import InputError
+from capaman_opt.io.problem_file import Problem
+from capaman_opt.limits import LimitCheck, Limits, check
+from capaman_opt.model.model import Evaluation, Model
+from capaman_opt.motion import MotionLaw, uniform_times
 
 
 @dataclass

@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import argparse
 
-from .. import bench
-from ..errors import InputError
-
-SECTIONS = ("model", "timing", "quake")
+from capaman_opt import bench
+from capaman_opt.bench import SECTIONS
+from capaman_opt.errors import InputError
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

@@ -24,8 +24,11 @@ import sys
 from pathlib import Path
 from typing import TextIO
 
-from .. import export, problem_file, timing, timing_plots
-from ..errors import InfeasibleError, SolverError
+from capaman_opt import timing
+from capaman_opt.errors import InfeasibleError, SolverError
+from capaman_opt.io import export, problem_file
+from capaman_opt.plots import timing as timing_plots
+
 from . import out_dir
 
 UNITS = {"min_time": "s", "min_torque_squared": "N^2 m^2 s", "min_peak_torque": "N m", "weighted": ""}

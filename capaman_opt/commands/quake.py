@@ -39,14 +39,16 @@ from typing import Any
 
 import numpy as np
 
-from .. import export, problem_file, quake
-from ..errors import InputError
-from ..limits import Limits
-from ..limits import check as check_limits
-from ..model import Model
-from ..params import Robot
-from ..processing import ProcessingSettings, Similitude, compare_displacement
-from ..records import Record, read_peer_series, read_record
+from capaman_opt import quake
+from capaman_opt.errors import InputError
+from capaman_opt.io import export, problem_file
+from capaman_opt.io.records import Record, read_peer_series, read_record
+from capaman_opt.limits import Limits
+from capaman_opt.limits import check as check_limits
+from capaman_opt.model.model import Model
+from capaman_opt.model.params import Robot
+from capaman_opt.quake.processing import ProcessingSettings, Similitude, compare_displacement
+
 from . import out_dir
 
 QUAKE_KEYS = (
@@ -334,12 +336,12 @@ def _peer_displacement(motion: quake.RecordMotion) -> dict:
 # --------------------------------------------------------------------------- check
 def run_check(args: argparse.Namespace) -> int:
     """``quake check``: parse -> check (+ scale searches) -> write; returns the exit code."""
-    from .. import quake_plots
+    from capaman_opt.plots import quake as quake_plots
 
     s = setup(args)
     if s.fit_section is not None:  # refuse a mistyped [quake.fit] key now, not at the next `quake fit`
         try:
-            from .. import quake_fit
+            from capaman_opt.quake import fit as quake_fit
         except ModuleNotFoundError:
             pass
         else:
@@ -470,12 +472,12 @@ def _print_check(s: Setup, r: dict, d: Path, written: list[str]) -> None:
 def run_fit(args: argparse.Namespace) -> int:
     """``quake fit``: parse -> best feasible reproduction (quake_fit) -> write; returns the exit code."""
     try:
-        from .. import quake_fit
+        from capaman_opt.quake import fit as quake_fit
     except ModuleNotFoundError as e:
         if e.name and e.name.endswith("quake_fit"):
             raise InputError("quake fit: the optimal-control core (capaman_opt.quake_fit) is not installed") from None
         raise
-    from .. import quake_plots
+    from capaman_opt.plots import quake as quake_plots
 
     s = setup(args)
     t_start = time.perf_counter()

@@ -12,9 +12,11 @@ import argparse
 import sys
 from pathlib import Path
 
-from .. import export, plots, problem_file
-from ..limits import describe_violation, violations
-from ..simulate import simulate
+from capaman_opt.io import export, problem_file
+from capaman_opt.limits import describe_violation, violations
+from capaman_opt.plots import simulate as plots
+from capaman_opt.simulate import simulate
+
 from . import default_problem_path, out_dir
 
 

@@ -1,0 +1,184 @@
+"""Benchmarks: figures printed, never asserted (machines here are shared and noisy).
+
+``run_model`` measures the batched DK + inverse dynamics (CasADi VM, CasADi JIT,
+threads) side by side with a plain NumPy implementation of the same formulas in
+the same run. The timing and earthquake sections live in ``bench_timing`` and
+``bench_quake``; ``capaman-opt bench`` runs them all.
+"""
+
+from __future__ import annotations
+
+import math
+import shutil
+import time
+from collections.abc import Callable
+
+import casadi as ca
+import numpy as np
+
+from capaman_opt.model.model import Model
+from capaman_opt.model.params import Robot
+
+PHI = np.array([0.0, 2 * math.pi / 3, 4 * math.pi / 3])
+
+
+# ---------------------------------------------------------------- NumPy twin
+def numpy_dk(robot: Robot, alpha: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """MODEL.md section 5 in plain NumPy. alpha (N, 3) rad -> H (N, 3) m, R (N, 3, 3)."""
+    b = np.array(robot.crank_length_m)
+    h = np.array(robot.rod_length_m)
+    rp = robot.platform_radius_m
+    cp, sp = np.cos(PHI), np.sin(PHI)
+    yk = b * np.cos(alpha)
+    zk = h + b * np.sin(alpha)
+    z = zk.mean(1)
+    n1 = 2 / (3 * rp) * (zk * cp).sum(1)
+    n2 = 2 / (3 * rp) * (zk * sp).sum(1)
+    n3 = np.sqrt(1 - n1**2 - n2**2)
+    phi = -np.arcsin(n1)
+    psi = np.arctan2(n2, n3)
+    c1, s1, c2, s2 = np.cos(phi), np.sin(phi), np.cos(psi), np.sin(psi)
+    n = len(z)
+    r0 = np.empty((n, 3, 3))  # Ry(phi) Rx(psi)
+    r0[:, 0] = np.stack([c1, s1 * s2, s1 * c2], 1)
+    r0[:, 1] = np.stack([np.zeros(n), c2, -s2], 1)
+    r0[:, 2] = np.stack([-s1, c1 * s2, c1 * c2], 1)
+    p = rp * np.stack([cp, sp, np.zeros(3)], 1)  # (3 legs, 3)
+    q = np.einsum("nij,kj->nki", r0, p)
+    u = q[:, :, 1] * cp - q[:, :, 0] * sp
+    v = q[:, :, 0] * cp + q[:, :, 1] * sp
+    a_, b_, y_ = u.sum(1), v.sum(1), yk.sum(1)
+    theta = np.arctan2(b_, a_) - np.arccos(y_ / np.hypot(a_, b_))
+    ct, st = np.cos(theta), np.sin(theta)
+    w = yk - u * ct[:, None] - v * st[:, None]
+    x = -2 / 3 * (w * sp).sum(1)
+    y = 2 / 3 * (w * cp).sum(1)
+    rz = np.zeros((n, 3, 3))
+    rz[:, 0, 0], rz[:, 0, 1], rz[:, 1, 0], rz[:, 1, 1], rz[:, 2, 2] = ct, -st, st, ct, 1
+    return np.stack([x, y, z], 1), rz @ r0
+
+
+def numpy_tau(robot: Robot, alpha: np.ndarray, ad: np.ndarray, add: np.ndarray, h: float = 1e-4) -> np.ndarray:
+    """The paper's inverse dynamics in NumPy; velocities and accelerations by central
+    differences of the DK along alpha(t +- h) (second-order Taylor), 6x6 solves batched.
+    """
+    steps = [alpha + s * h * ad + 0.5 * (s * h) ** 2 * add for s in (-1.0, 0.0, 1.0)]
+    (hm, rm), (h0, r0), (hp, rpl) = (numpy_dk(robot, a) for a in steps)
+    a_h = (hp - 2 * h0 + hm) / h**2
+    rd = (rpl - rm) / (2 * h)
+    rdd = (rpl - 2 * r0 + rm) / h**2
+    wsk = rd @ r0.transpose(0, 2, 1)
+    w = np.stack([wsk[:, 2, 1], wsk[:, 0, 2], wsk[:, 1, 0]], 1)
+    # d/dt (Rdot R^T) = Rddot R^T + Rdot Rdot^T; the second term is symmetric.
+    wdsk = rdd @ r0.transpose(0, 2, 1)
+    wd = np.stack([wdsk[:, 2, 1] - wdsk[:, 1, 2], wdsk[:, 0, 2] - wdsk[:, 2, 0], wdsk[:, 1, 0] - wdsk[:, 0, 1]], 1) / 2
+    m = robot.platform_mass_kg
+    ic = r0 @ np.array(robot.platform_inertia_kgm2) @ r0.transpose(0, 2, 1)
+    g = np.array([0, 0, -robot.gravity_mps2])
+    iw = np.einsum("nij,nj->ni", ic, w)
+    rhs = np.concatenate([m * (a_h - g), np.einsum("nij,nj->ni", ic, wd) + np.cross(w, iw)], 1)
+    rp = robot.platform_radius_m
+    p = rp * np.stack([np.cos(PHI), np.sin(PHI), np.zeros(3)], 1)
+    arms = np.einsum("nij,kj->nki", r0, p)
+    n = len(alpha)
+    amat = np.empty((n, 6, 6))
+    for k in range(3):
+        ey = np.array([-np.sin(PHI[k]), np.cos(PHI[k]), 0.0])
+        ez = np.array([0.0, 0.0, 1.0])
+        for j, e in enumerate((ey, ez)):
+            amat[:, :3, 2 * k + j] = e
+            amat[:, 3:, 2 * k + j] = np.cross(arms[:, k], e)
+    f = np.linalg.solve(amat, rhs[:, :, None])[:, :, 0]
+    b = np.array(robot.crank_length_m)
+    tau_p = b * (-f[:, 0::2] * np.sin(alpha) + f[:, 1::2] * np.cos(alpha))
+    return tau_p + robot.J * add + robot.G * np.cos(alpha)
+
+
+# ---------------------------------------------------------------- runners
+def _time(fn: Callable[[], object], repeat: int = 3) -> float:
+    best = math.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def _states(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    return (
+        np.radians(rng.uniform(55, 125, (n, 3))),
+        rng.uniform(-2, 2, (n, 3)),
+        rng.uniform(-20, 20, (n, 3)),
+    )
+
+
+def jit_tau_function(model: Model) -> ca.Function | None:
+    """The torque Function compiled with CasADi's JIT (system C compiler), or None if none is found."""
+    if not (shutil.which("gcc") or shutil.which("cc")):
+        return None
+    a, b, c = (ca.SX.sym(n, 3) for n in ("alpha", "alpha_dot", "alpha_ddot"))
+    opts = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"], "verbose": False}}
+    try:
+        return ca.Function("tau_jit", [a, b, c], [model.tau_fun(a, b, c)], opts)
+    except RuntimeError:
+        return None
+
+
+def run_model(print_line: Callable[[str], None], sizes: tuple[int, ...] = (10**3, 10**5, 10**6)) -> None:
+    """Throughput of batched DK + inverse dynamics, CasADi vs NumPy, same run."""
+    robot = Robot()
+    t0 = time.perf_counter()
+    model = Model(robot)
+    build = time.perf_counter() - t0
+    f = model.tau_fun
+    print_line(
+        f"model: Functions built in {build * 1e3:.0f} ms; torque graph (DK + inverse dynamics) = "
+        f"{f.n_instructions()} SX instructions, full evaluation graph = {model.id.n_instructions()}"
+    )
+    t0 = time.perf_counter()
+    fj = jit_tau_function(model)
+    jit_build = time.perf_counter() - t0
+    print_line(
+        f"model: JIT compile of the torque graph: {jit_build:.2f} s"
+        if fj
+        else "model: JIT not available (no C compiler)"
+    )
+    a, ad, add = _states(1000)
+    ref = model.torques(a, ad, add)
+    err = np.abs(numpy_tau(robot, a, ad, add) - ref).max()
+    print_line(f"model: NumPy twin agrees with CasADi to {err:.1e} N m (finite-difference derivatives)")
+    print_line(
+        f"{'samples':>9} | {'CasADi VM':>12} | {'VM 2 threads':>12} | {'CasADi JIT':>12} | {'NumPy':>12} | "
+        "VM speed vs NumPy | JIT speed vs NumPy"
+    )
+    for n in sizes:
+        _model_row(print_line, robot, f, fj, n)
+
+
+def _model_row(print_line: Callable[[str], None], robot: Robot, f: ca.Function, fj: ca.Function | None, n: int) -> None:
+    a, ad, add = _states(n)
+    args = (a.T.copy(), ad.T.copy(), add.T.copy())
+    rep = 3 if n <= 10**5 else 1
+    fm, ft = f.map(n, "serial"), f.map(n, "thread", 2)
+    t_vm = _time(lambda: fm(*args), rep)
+    t_th = _time(lambda: ft(*args), rep)
+    t_jit = math.nan
+    if fj is not None:
+        fjm = fj.map(n, "serial")
+        t_jit = _time(lambda: fjm(*args), rep)
+    t_np = _time(lambda: numpy_tau(robot, a, ad, add), rep)
+
+    def rate(t: float) -> str:
+        return f"{n / t:>9.3g}/s" if math.isfinite(t) else f"{'n/a':>11}"
+
+    r_jit = f"{t_np / t_jit:.2f}x" if math.isfinite(t_jit) else "n/a"
+    print_line(
+        f"{n:>9} | {rate(t_vm):>12} | {rate(t_th):>12} | {rate(t_jit):>12} | {rate(t_np):>12} | "
+        f"{t_np / t_vm:>16.2f}x | {r_jit:>18}"
+    )
+
+
+def run(print_line: Callable[[str], None] = print, quick: bool = False) -> None:
+    """The model benchmark lines (``quick``: 10^3 and 10^4 samples only)."""
+    run_model(print_line, (10**3, 10**4) if quick else (10**3, 10**5, 10**6))

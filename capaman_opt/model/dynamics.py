@@ -1,0 +1,120 @@
+"""Inverse dynamics by the paper's method (MODEL.md section 7), for one sample.
+
+The platform's Newton-Euler equations give the six in-plane rod forces
+F_ky, F_kz (a 6x6 linear system); each is carried to its crank by the
+parallelogram's kinematics (tau_P); the parallelograms' own inertia and weight
+add tau_M. ``model.Model`` turns these expressions into mapped Functions.
+
+Extensions the paper does not have, both zero in the preset: a payload (the
+platform plus specimen is handled as one body about its mass centre C) and a
+rod mass (each rod translates with H_k; its inertia along X_k is pushed by the
+platform, its in-plane inertia and weight by the coupler).
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from capaman_opt.model.kinematics import leg_axes, motion_kinematics, skew
+from capaman_opt.model.params import Load, Payload, Robot, composite_body
+
+
+def inverse_dynamics(
+    robot: Robot,
+    alpha: ca.SX,
+    ad: ca.SX,
+    add: ca.SX,
+    payload: Payload | None = None,
+    load: Load | None = None,
+) -> dict[str, ca.SX]:
+    """Crank torques of one sample by the paper's superposition.
+
+    Parameters
+    ----------
+    alpha, ad, add : (3,) crank angles (rad), rates (rad/s), accelerations (rad/s^2).
+    payload : optional specimen on the platform.
+    load : optional constant external wrench (base frame; force at H, torque about H).
+
+    Returns
+    -------
+    The motion-kinematics dict plus ``tau``, ``tau_P``, ``tau_M`` (3,) in N m
+    (positive about +X_k), ``F`` (6,) = (F_1y, F_1z, F_2y, F_2z, F_3y, F_3z) rod
+    forces on the platform in their leg frames (N), and ``A`` (6, 6) the
+    Newton-Euler matrix whose conditioning guards force singularities.
+    """
+    kin = motion_kinematics(robot, alpha, ad, add)
+    body = composite_body(robot, payload)
+    load = load or Load()
+    g_vec = ca.DM([0.0, 0.0, -robot.gravity_mps2])
+    f_ext, n_ext = ca.DM(load.force_N), ca.DM(load.torque_Nm)
+
+    rot = kin["R"]
+    hpos = kin["pose"][0:3]
+    a_h = kin["pose_ddot"][0:3]
+    w, wd = kin["omega"], kin["omega_dot"]
+    r_c = rot @ ca.DM(body.com)  # H -> C, base frame
+    c_pos = hpos + r_c
+    a_c = a_h + ca.cross(wd, r_c) + ca.cross(w, ca.cross(w, r_c))
+    i_c = rot @ ca.DM(body.inertia) @ rot.T
+
+    # Known forces on the platform: weight, external load, and the rods' inertia
+    # along X_k (the prismatic guide cannot carry it, so the platform pushes it).
+    force_rhs = body.mass * (a_c - g_vec) - f_ext
+    moment_rhs = i_c @ wd + ca.cross(w, i_c @ w) - n_ext - ca.cross(hpos - c_pos, f_ext)
+    cols = []
+    for k in range(3):
+        xk, yk, zk = leg_axes(k)
+        arm = kin["H"][:, k] - c_pos
+        a_hk = kin["H_ddot"][:, k]
+        m_r = robot.rod_mass_kg[k]
+        if m_r:
+            f_x = -m_r * ca.dot(a_hk, xk) * xk
+            force_rhs -= f_x
+            moment_rhs -= ca.cross(arm, f_x)
+        for e in (yk, zk):
+            cols.append(ca.vertcat(e, skew(arm) @ e))
+    a_mat = ca.horzcat(*cols)
+    forces = ca.solve(a_mat, ca.vertcat(force_rhs, moment_rhs))
+
+    tau_p, tau_m = [], []
+    j_k, g_k = robot.J, robot.G
+    for k in range(3):
+        xk, yk, zk = leg_axes(k)
+        f_y, f_z = forces[2 * k], forces[2 * k + 1]
+        m_r = robot.rod_mass_kg[k]
+        if m_r:
+            # The coupler pushes the rod, which pushes the platform.
+            extra = m_r * (kin["H_ddot"][:, k] - g_vec)
+            f_y = f_y + ca.dot(extra, yk)
+            f_z = f_z + ca.dot(extra, zk)
+        b = robot.crank_length_m[k]
+        tau_p.append(b * (-f_y * ca.sin(alpha[k]) + f_z * ca.cos(alpha[k])))
+        tau_m.append(float(j_k[k]) * add[k] + float(g_k[k]) * ca.cos(alpha[k]))
+    tau_p_v, tau_m_v = ca.vertcat(*tau_p), ca.vertcat(*tau_m)
+    return {
+        **kin,
+        "tau": tau_p_v + tau_m_v,
+        "tau_P": tau_p_v,
+        "tau_M": tau_m_v,
+        "F": forces,
+        "A": a_mat,
+        "C": c_pos,
+    }
+
+
+def condition_numbers(a_flat: np.ndarray) -> np.ndarray:
+    """2-norm condition numbers of a stack of 6x6 matrices.
+
+    Parameters
+    ----------
+    a_flat : (N, 36) column-major flattened matrices (CasADi's ``vec`` order).
+
+    Returns
+    -------
+    (N,) condition numbers (inf where singular).
+    """
+    a = a_flat.reshape(-1, 6, 6).transpose(0, 2, 1)
+    s = np.linalg.svd(a, compute_uv=False)
+    with np.errstate(divide="ignore"):
+        return s[:, 0] / s[:, -1]

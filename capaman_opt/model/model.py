@@ -1,0 +1,374 @@
+"""The CaPaMan model: CasADi Functions built once per parameter set, evaluated on trajectories.
+
+``Model(robot, payload, load)`` builds, once:
+
+- ``dk``: alpha -> pose, s, H, R, margin (direct kinematics, MODEL.md section 5);
+- ``id``: (alpha, alpha_dot, alpha_ddot) -> everything of the inverse dynamics
+  (MODEL.md section 7) and the motion kinematics;
+- ``ik_zpp``: closed-form IK from (z, phi, psi);
+- ``ik_newton``: a CasADi rootfinder on the DK for any 3 of the 6 pose coordinates.
+
+Mapped versions for N samples are cached by N, so a trajectory of any length is
+evaluated in one call, never sample by sample in Python.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from capaman_opt.errors import InputError
+from capaman_opt.model.dynamics import condition_numbers, inverse_dynamics
+from capaman_opt.model.kinematics import POSE_NAMES, direct_kinematics, ik_height_margin, ik_orientation_height
+from capaman_opt.model.params import Load, Payload, Robot
+from capaman_opt.motion import Trajectory
+
+_ID_OUT = (
+    "tau", "tau_P", "tau_M", "F", "pose", "pose_dot", "pose_ddot", "omega", "omega_dot",
+    "s", "s_dot", "H", "H_ddot", "R", "margin", "A", "C",
+)  # fmt: skip
+
+
+@dataclass
+class Evaluation:
+    """A trajectory with everything the model says about it. Arrays are (N, ...), SI.
+
+    Attributes
+    ----------
+    traj : the trajectory evaluated.
+    pose, pose_dot, pose_ddot : (N, 6) x, y, z (m), theta, phi, psi (rad) and rates.
+    omega, omega_dot : (N, 3) platform angular velocity / acceleration, base frame.
+    s, s_dot : (N, 3) prismatic strokes (m), rates (m/s).
+    tau, tau_P, tau_M : (N, 3) crank torques (N m).
+    F : (N, 6) rod forces F_1y, F_1z, F_2y, F_2z, F_3y, F_3z on the platform (N).
+    H : (N, 3, 3) joint points H_k (base frame, m); ``H[:, :, k]`` is leg k.
+    R : (N, 3, 3) platform rotation matrices.
+    margin : (N, 2) DK validity margins (> 0 where the pose is real).
+    cond : (N,) condition number of the 6x6 Newton-Euler system.
+    """
+
+    traj: Trajectory
+    pose: np.ndarray
+    pose_dot: np.ndarray
+    pose_ddot: np.ndarray
+    omega: np.ndarray
+    omega_dot: np.ndarray
+    s: np.ndarray
+    s_dot: np.ndarray
+    tau: np.ndarray
+    tau_P: np.ndarray
+    tau_M: np.ndarray
+    F: np.ndarray
+    H: np.ndarray
+    H_ddot: np.ndarray
+    R: np.ndarray
+    margin: np.ndarray
+    cond: np.ndarray
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def t(self) -> np.ndarray:
+        """(N,) sample times (s)."""
+        return self.traj.t
+
+    @property
+    def cone(self) -> np.ndarray:
+        """(N,) angle between the rods (Z) and the platform normal (rad)."""
+        return np.arccos(np.clip(self.R[:, 2, 2], -1.0, 1.0))
+
+
+@dataclass(frozen=True)
+class IKResult:
+    """Inverse kinematics of a sequence of targets.
+
+    Attributes
+    ----------
+    alpha : (N, 3) crank angles (rad).
+    residual : (N,) max abs error of the targeted pose coordinates (m or rad).
+    cond : (N,) condition number of the 3x3 Jacobian of the targeted coordinates.
+    converged : (N,) bool, residual below the tolerance.
+    """
+
+    alpha: np.ndarray
+    residual: np.ndarray
+    cond: np.ndarray
+    converged: np.ndarray
+
+
+class Model:
+    """CasADi Functions of the CaPaMan model for one parameter set, built once.
+
+    Parameters
+    ----------
+    robot : geometry and masses (default: the prototype preset).
+    payload : optional specimen on the platform.
+    load : optional constant external wrench.
+    """
+
+    def __init__(
+        self,
+        robot: Robot | None = None,
+        payload: Payload | None = None,
+        load: Load | None = None,
+    ) -> None:
+        self.robot = robot or Robot()
+        self.payload = payload
+        self.load = load
+        alpha = ca.SX.sym("alpha", 3)
+        ad = ca.SX.sym("alpha_dot", 3)
+        add = ca.SX.sym("alpha_ddot", 3)
+        dk = direct_kinematics(self.robot, alpha)
+        dk_names = ("pose", "s", "H", "R", "margin")
+        self.dk = ca.Function("dk", [alpha], [ca.vec(dk[n]) for n in dk_names], ["alpha"], list(dk_names))
+        idy = inverse_dynamics(self.robot, alpha, ad, add, payload, load)
+        self.id = ca.Function(
+            "inverse_dynamics",
+            [alpha, ad, add],
+            [ca.vec(idy[n]) for n in _ID_OUT],
+            ["alpha", "alpha_dot", "alpha_ddot"],
+            list(_ID_OUT),
+        )
+        self.tau_fun = ca.Function("tau", [alpha, ad, add], [idy["tau"]], ["alpha", "alpha_dot", "alpha_ddot"], ["tau"])
+        zpp = ca.SX.sym("zpp", 3)
+        branch = ca.SX.sym("branch", 3)
+        self.ik_zpp = ca.Function(
+            "ik_zpp",
+            [zpp, branch],
+            [ik_orientation_height(self.robot, zpp, branch), ik_height_margin(self.robot, zpp)],
+            ["zpp", "branch"],
+            ["alpha", "margin"],
+        )
+        self._ik_cache: dict[tuple[int, ...], tuple[ca.Function, ca.Function]] = {}
+        self._map_cache: dict[tuple[str, int], ca.Function] = {}
+
+    # ------------------------------------------------------------------ mapping
+    def mapped(self, name: str, n: int) -> ca.Function:
+        """The Function ``name`` mapped over n samples (cached)."""
+        key = (name, n)
+        if key not in self._map_cache:
+            fun = getattr(self, name) if isinstance(name, str) else name
+            self._map_cache[key] = fun.map(n, "serial")
+        return self._map_cache[key]
+
+    # ------------------------------------------------------------------ kinematics
+    def direct(self, alpha: np.ndarray) -> dict[str, np.ndarray]:
+        """Direct kinematics of N crank-angle triples.
+
+        Parameters
+        ----------
+        alpha : (N, 3) or (3,) crank angles (rad).
+
+        Returns
+        -------
+        dict of arrays: ``pose`` (N, 6), ``s`` (N, 3), ``H`` (N, 3, 3) with
+        ``H[:, :, k]`` the point of leg k, ``R`` (N, 3, 3), ``margin`` (N, 2).
+        """
+        a = _as_samples(alpha, "alpha")
+        out = self.mapped("dk", a.shape[0])(a.T)
+        return {
+            "pose": np.array(out[0]).T,
+            "s": np.array(out[1]).T,
+            "H": _mats(out[2]),
+            "R": _mats(out[3]),
+            "margin": np.array(out[4]).T,
+        }
+
+    def require_reachable(self, alpha: np.ndarray, labels: Sequence[str], table: str = "[motion]") -> None:
+        """Refuse crank angles where the direct kinematics has no real pose.
+
+        Parameters
+        ----------
+        alpha : (N, 3) crank angles (rad).
+        labels : N words naming each sample in messages ("waypoint 2", "t = 0.25 s").
+        table : the problem-file table the angles come from.
+
+        Raises InputError naming the first such sample, its angles and its margin.
+        """
+        a = _as_samples(alpha, "alpha")
+        with np.errstate(invalid="ignore"):
+            margin = np.min(self.direct(a)["margin"], axis=1)  # NaN where a bound cannot be evaluated
+        bad = np.flatnonzero(~(margin > 0))
+        if bad.size:
+            i = int(bad[0])
+            raise InputError(
+                f"{table} {labels[i]}: crank angles {np.degrees(a[i]).round(4).tolist()} deg are not reachable: "
+                f"the direct kinematics has no real pose there (validity margin {margin[i]:.3g}, expected > 0)"
+            )
+
+    def inverse_orientation_height(self, zpp: np.ndarray, branch: str | np.ndarray = "low") -> np.ndarray:
+        """Closed-form IK from (z, phi, psi) (MODEL.md section 6).
+
+        Parameters
+        ----------
+        zpp : (N, 3) or (3,) z (m), phi, psi (rad).
+        branch : "low" (alpha <= 90 deg), "high" (alpha >= 90 deg), or an
+            (N, 3) array of previous crank angles to pick the nearest branch per leg.
+
+        Returns
+        -------
+        (N, 3) crank angles (rad). Raises InputError naming the sample and leg
+        where the height cannot be reached.
+        """
+        q = _as_samples(zpp, "zpp")
+        n = q.shape[0]
+        if isinstance(branch, str):
+            if branch not in ("low", "high"):
+                raise InputError(f"branch: expected 'low', 'high' or previous angles, got {branch!r}")
+            sign = np.full((n, 3), 1.0 if branch == "low" else -1.0)
+        else:
+            prev = _as_samples(branch, "branch")
+            sign = np.where(prev <= math.pi / 2, 1.0, -1.0)
+        f = self.mapped("ik_zpp", n)
+        alpha, margin = (np.array(o).T for o in f(q.T, sign.T))
+        bad = np.argwhere(~(margin >= 0))
+        if bad.size:
+            i, k = bad[0]
+            raise InputError(
+                f"sample {i}: leg {k + 1} cannot reach height z={q[i, 0]:.6g} m with "
+                f"phi={q[i, 1]:.6g}, psi={q[i, 2]:.6g} rad (|sin alpha| would be "
+                f"{1 - margin[i, k]:.6g} > 1)"
+            )
+        return alpha
+
+    def _ik_functions(self, coords: tuple[int, ...]) -> tuple[ca.Function, ca.Function]:
+        if coords not in self._ik_cache:
+            alpha = ca.SX.sym("alpha", 3)
+            target = ca.SX.sym("target", 3)
+            pose = direct_kinematics(self.robot, alpha)["pose"]
+            sel = ca.vertcat(*[pose[i] for i in coords])
+            res = ca.Function("ik_residual", [alpha, target], [sel - target])
+            rf = ca.rootfinder(
+                "ik_newton",
+                "newton",
+                res,
+                {"error_on_fail": False, "abstol": 1e-12, "max_iter": 50},
+            )
+            jac = ca.Function("ik_jac", [alpha], [ca.jacobian(sel, alpha)])
+            self._ik_cache[coords] = (rf, jac)
+        return self._ik_cache[coords]
+
+    def inverse(
+        self,
+        target: np.ndarray,
+        coords: Sequence[str] = ("x", "y", "z"),
+        alpha0: np.ndarray | None = None,
+        tol: float = 1e-10,
+    ) -> IKResult:
+        """IK from any 3 of the 6 pose coordinates, by Newton on the closed-form DK.
+
+        The solve is warm-started along the sequence: sample i starts from the
+        solution of sample i - 1 (CasADi ``rootfinder`` inside ``mapaccum``, one
+        call for the whole sequence).
+
+        Parameters
+        ----------
+        target : (N, 3) or (3,) target values of ``coords`` (m, rad).
+        coords : three names among x, y, z, theta, phi, psi.
+        alpha0 : (3,) starting guess for the first sample (default 62 deg each:
+            below the alpha = 90 deg singularity, MODEL.md section 6).
+        tol : residual that counts as converged.
+
+        Returns
+        -------
+        IKResult with per-sample residual and Jacobian conditioning.
+        """
+        idx = []
+        for c in coords:
+            if c not in POSE_NAMES:
+                raise InputError(f"coords: {c!r} is not a pose coordinate; expected one of {POSE_NAMES}")
+            idx.append(POSE_NAMES.index(c))
+        if len(set(idx)) != 3:
+            raise InputError(f"coords: expected three distinct pose coordinates, got {tuple(coords)}")
+        tgt = _as_samples(target, "target")
+        n = tgt.shape[0]
+        rf, jac = self._ik_functions(tuple(idx))
+        a0 = np.full(3, math.radians(62.0)) if alpha0 is None else np.asarray(alpha0, float)
+        key = ("ik_acc", tuple(idx), n)
+        if key not in self._map_cache:
+            self._map_cache[key] = rf.mapaccum(n)
+        alpha = np.array(self._map_cache[key](a0, tgt.T)).T
+        pose = self.direct(alpha)["pose"]
+        residual = np.max(np.abs(pose[:, idx] - tgt), axis=1)
+        residual = np.where(np.isfinite(residual), residual, np.inf)
+        jk = ("ik_jac", tuple(idx), n)
+        if jk not in self._map_cache:
+            self._map_cache[jk] = jac.map(n, "serial")
+        jm = np.array(self._map_cache[jk](alpha.T)).T.reshape(n, 3, 3).transpose(0, 2, 1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            sv = np.linalg.svd(np.nan_to_num(jm), compute_uv=False)
+            cond = np.where(sv[:, -1] > 0, sv[:, 0] / np.maximum(sv[:, -1], 1e-300), np.inf)
+        return IKResult(alpha, residual, cond, residual <= tol)
+
+    # ------------------------------------------------------------------ dynamics
+    def evaluate(self, traj: Trajectory) -> Evaluation:
+        """Kinematics and the paper's inverse dynamics on every sample of a trajectory.
+
+        Parameters
+        ----------
+        traj : the crank motion.
+
+        Returns
+        -------
+        Evaluation (arrays N x ..., SI). Raises InputError naming the first sample
+        time where the motion leaves the DK's validity region.
+        """
+        n = traj.n
+        out = self.mapped("id", n)(traj.alpha.T, traj.alpha_dot.T, traj.alpha_ddot.T)
+        d = dict(zip(_ID_OUT, out, strict=True))
+        margin = np.array(d["margin"]).T
+        bad = np.flatnonzero(~(np.min(margin, axis=1) > 0))
+        if bad.size:
+            i = bad[0]
+            raise InputError(
+                f"t = {traj.t[i]:.6g} s: crank angles "
+                f"{np.degrees(traj.alpha[i]).round(4).tolist()} deg leave the direct "
+                f"kinematics' validity region (margins {margin[i].round(6).tolist()}, "
+                "expected > 0)"
+            )
+        return Evaluation(
+            traj=traj,
+            pose=np.array(d["pose"]).T,
+            pose_dot=np.array(d["pose_dot"]).T,
+            pose_ddot=np.array(d["pose_ddot"]).T,
+            omega=np.array(d["omega"]).T,
+            omega_dot=np.array(d["omega_dot"]).T,
+            s=np.array(d["s"]).T,
+            s_dot=np.array(d["s_dot"]).T,
+            tau=np.array(d["tau"]).T,
+            tau_P=np.array(d["tau_P"]).T,
+            tau_M=np.array(d["tau_M"]).T,
+            F=np.array(d["F"]).T,
+            H=_mats(d["H"]),
+            H_ddot=_mats(d["H_ddot"]),
+            R=_mats(d["R"]),
+            margin=margin,
+            cond=condition_numbers(np.array(d["A"]).T),
+            extra={"C": np.array(d["C"]).T},
+        )
+
+    def torques(self, alpha: np.ndarray, alpha_dot: np.ndarray, alpha_ddot: np.ndarray) -> np.ndarray:
+        """Crank torques (N, 3) in N m for (N, 3) angles, rates, accelerations (SI)."""
+        a = _as_samples(alpha, "alpha")
+        f = self.mapped("tau_fun", a.shape[0])
+        return np.array(f(a.T, _as_samples(alpha_dot, "alpha_dot").T, _as_samples(alpha_ddot, "alpha_ddot").T)).T
+
+
+def _as_samples(x: np.ndarray, name: str) -> np.ndarray:
+    a = np.asarray(x, dtype=float)
+    if a.ndim == 1:
+        a = a[None, :]
+    if a.ndim != 2 or a.shape[1] != 3:
+        raise InputError(f"{name}: expected shape (N, 3), got {np.shape(x)}")
+    if a.shape[0] == 0:
+        raise InputError(f"{name}: expected at least one sample")
+    return a
+
+
+def _mats(dm: ca.DM) -> np.ndarray:
+    """(9, N) column-major flattened 3x3 matrices -> (N, 3, 3)."""
+    a = np.array(dm).T
+    return a.reshape(-1, 3, 3).transpose(0, 2, 1)
