@@ -19,9 +19,60 @@ class CapamanError(Exception):
 
 
 class InputError(CapamanError, ValueError):
-    """Malformed or out-of-range input: a file, a key, a value, a sample."""
+    """Malformed or out-of-range input: a file, a key, a value, a sample.
+
+    The location is data, never parsed back out of the message: ``file``, ``line``
+    (1-based), ``table`` (a problem-file table, e.g. "limits" or "quake.fit") and
+    ``key``. ``str()`` gives ``file:line: [table] key: message`` with what is known.
+
+    Parameters
+    ----------
+    message : what is wrong and what was expected, without the location.
+    file, line, table, key : where (each optional).
+    """
 
     exit_code = 2
+
+    def __init__(
+        self,
+        message: str,
+        *,
+        file: str | None = None,
+        line: int | None = None,
+        table: str | None = None,
+        key: str | None = None,
+    ) -> None:
+        super().__init__(message)
+        self.message = message
+        self.file = None if file is None else str(file)
+        self.line = line
+        self.table = table
+        self.key = key
+
+    def __str__(self) -> str:
+        where = f"{self.file}:{self.line}" if self.file and self.line else (self.file or "")
+        name = f"[{self.table}] {self.key}" if self.table and self.key else (f"[{self.table}]" if self.table else "")
+        if not name and self.key:
+            name = self.key
+        parts = [p for p in (where, name) if p]
+        return ": ".join([*parts, self.message])
+
+    def located(
+        self,
+        *,
+        file: str | None = None,
+        line: int | None = None,
+        table: str | None = None,
+        key: str | None = None,
+    ) -> InputError:
+        """A copy with the missing parts of its location filled in (what it knows wins)."""
+        return type(self)(
+            self.message,
+            file=self.file or (None if file is None else str(file)),
+            line=self.line or line,
+            table=self.table or table,
+            key=self.key or key,
+        )
 
 
 class InfeasibleError(CapamanError):

@@ -1,17 +1,25 @@
-"""The limits a motion must respect (MODEL.md section 9), in one place.
+"""The limits a motion must respect (MODEL.md section 9): one meaning, one place.
 
-``Limits`` holds the bounds in SI (each optional); ``check(evaluation, limits)``
-evaluates every one of them on every sample of an ``Evaluation`` and returns a
-``LimitCheck`` per limit and crank: its worst value, the bound, the margin and
-the time of the worst sample, in the user's units (deg, deg/s, N m, m). The
-same definitions feed the optimisers (``timing``, ``quake``), so a limit means
-one thing everywhere.
+- ``Limits`` holds the bounds in SI (each optional).
+- ``KINDS`` says what each limit is: its words, unit, side (an upper or a lower bound),
+  whether it is per crank, its problem-file key, and whether it is dynamic (torque,
+  speed, ... : meaningless where the inverse kinematics failed) or kinematic.
+- ``sample_margins(limits, t, **values)`` gives the per-sample margin of every limit
+  whose bound is set and whose values are given (torque, speed, acceleration, motor
+  line, torque rate, jerk, crank range, stroke, cone, DK margin, force-system
+  condition, IK residual and IK condition). Everything else is built on it:
+  ``check`` (the worst sample of each limit and crank, as ``LimitCheck``), ``within``
+  (a per-sample verdict), the quake masks and spans, the timing checks.
+- ``torque_bound`` is the torque a crank may give at a speed (torque limit and motor
+  line), the one definition the phase-plane feasibility uses.
+- ``sentence`` is the one sentence builder for a broken limit.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
+from typing import Any
 
 import numpy as np
 
@@ -60,17 +68,25 @@ class Limits:
             if v is None:
                 continue
             if not math.isfinite(v):
-                raise InputError(f"[limits] {FILE_KEYS[name][0]}: expected a finite number, got {v}")
+                raise InputError(f"expected a finite number, got {v}", table="limits", key=FILE_KEYS[name][0])
             if name not in ("alpha_min", "alpha_max") and v <= 0:
                 raise InputError(
-                    f"[limits] {FILE_KEYS[name][0]}: expected a positive bound, got {v * (1 / FILE_KEYS[name][1])}"
+                    f"expected a positive bound, got {v * (1 / FILE_KEYS[name][1])}",
+                    table="limits",
+                    key=FILE_KEYS[name][0],
                 )
         if (self.stall_torque is None) != (self.no_load_speed is None):
-            raise InputError("[limits] stall_torque_Nm and no_load_speed_degps: the torque-speed line needs both")
+            raise InputError(
+                "the torque-speed line needs both stall_torque_Nm and no_load_speed_degps",
+                table="limits",
+                key="stall_torque_Nm" if self.stall_torque is not None else "no_load_speed_degps",
+            )
         if self.alpha_min is not None and self.alpha_max is not None and self.alpha_min >= self.alpha_max:
             raise InputError(
-                f"[limits] alpha_min_deg = {math.degrees(self.alpha_min):g} must be below "
-                f"alpha_max_deg = {math.degrees(self.alpha_max):g}"
+                f"{math.degrees(self.alpha_min):g} deg must be below "
+                f"alpha_max_deg = {math.degrees(self.alpha_max):g} deg",
+                table="limits",
+                key="alpha_min_deg",
             )
 
     def to_file_dict(self) -> dict:
@@ -111,23 +127,73 @@ FILE_KEYS: dict[str, tuple[str, float]] = {
 }
 
 
+TOL = 1e-3  # relative tolerance of every check: a limit is broken beyond 0.1 % of its bound
+MAX, MIN = "max", "min"
+
+
+@dataclass(frozen=True)
+class LimitKind:
+    """What one limit is.
+
+    Attributes
+    ----------
+    name : its name in reports ("torque", "crank_range", "ik_cond", ...).
+    words : words for the user ("torque", "angle"); per-crank limits add "of crank k".
+    unit : the user's unit ("N m", "deg/s", "" for ratios).
+    factor : SI value / user value (DEG for angles, 1 otherwise).
+    per_crank : one check per crank (else one for the mechanism).
+    dynamic : depends on the motion's derivatives and torques (meaningless where the IK fails).
+    keys : the problem-file keys of its bounds, by side.
+    """
+
+    name: str
+    words: str
+    unit: str
+    factor: float
+    per_crank: bool
+    dynamic: bool
+    keys: dict
+
+
+KINDS: dict[str, LimitKind] = {
+    k.name: k
+    for k in (
+        LimitKind("torque", "torque", "N m", 1.0, True, True, {MAX: "torque_Nm"}),
+        LimitKind("speed", "speed", "deg/s", DEG, True, True, {MAX: "speed_degps"}),
+        LimitKind("accel", "acceleration", "deg/s^2", DEG, True, True, {MAX: "accel_degps2"}),
+        LimitKind("torque_speed", "torque-speed line use", "", 1.0, True, True, {MAX: "stall_torque_Nm"}),
+        LimitKind("stroke", "stroke", "m", 1.0, True, False, {MAX: "stroke_m"}),
+        LimitKind("torque_rate", "torque rate", "N m/s", 1.0, True, True, {MAX: "torque_rate_Nmps"}),
+        LimitKind("jerk", "jerk", "deg/s^3", DEG, True, True, {MAX: "jerk_degps3"}),
+        LimitKind("crank_range", "angle", "deg", DEG, True, False, {MAX: "alpha_max_deg", MIN: "alpha_min_deg"}),
+        LimitKind("cone", "spherical-joint cone angle", "deg", DEG, False, False, {MAX: "cone_deg"}),
+        LimitKind("dk_margin", "direct-kinematics validity margin", "", 1.0, False, False, {MIN: "dk_margin"}),
+        LimitKind("cond", "condition number of the force system", "", 1.0, False, False, {MAX: "cond_max"}),
+        LimitKind("ik", "inverse-kinematics residual", "m", 1.0, False, False, {MAX: "ik_residual_m"}),
+        LimitKind("ik_cond", "condition number of the IK Jacobian", "", 1.0, False, False, {MAX: "ik_cond_max"}),
+    )
+}
+DYNAMIC = frozenset(n for n, k in KINDS.items() if k.dynamic)
+
+
 @dataclass(frozen=True)
 class LimitCheck:
     """One limit (for one crank, or for the platform) evaluated on a trajectory.
 
     Attributes
     ----------
-    name : "torque", "speed", "accel", "torque_speed", "crank_range", "stroke",
-        "cone", "dk_margin", "cond", "torque_rate", "jerk".
+    name : a key of ``KINDS``.
     crank : 1..3, or None for limits of the whole mechanism.
     peak : worst value over the samples, in ``unit``.
     limit : the bound, in ``unit``.
-    margin : limit - peak (>= 0 when respected), in ``unit``; for lower bounds
-        (dk_margin, alpha_min side of crank_range) it is oriented the same way.
+    margin : limit - peak for an upper bound, peak - limit for a lower one (>= 0 when
+        respected), in ``unit``.
     margin_rel : margin / |limit| (fraction).
     t_s : time of the worst sample (s).
     unit : "N m", "deg/s", ...
-    label : words for the user ("torque of crank 2").
+    label : words for the user ("torque of crank 2", "angle of crank 1 (min)").
+    index : index of the worst sample.
+    side : "max" (an upper bound) or "min" (a lower bound).
     """
 
     name: str
@@ -140,11 +206,23 @@ class LimitCheck:
     unit: str
     label: str
     index: int
+    side: str = MAX
 
     @property
     def ok(self) -> bool:
         """True when respected within 0.1 % of the bound (the package's tolerance)."""
-        return self.margin_rel >= -1e-3
+        return self.margin_rel >= -TOL
+
+    @property
+    def words(self) -> str:
+        """The label without its side ("angle of crank 1")."""
+        return _words(KINDS[self.name], self.crank) if self.name in KINDS else self.label
+
+    @property
+    def key(self) -> str | None:
+        """The problem-file key of the bound."""
+        kind = KINDS.get(self.name)
+        return kind.keys.get(self.side) if kind else None
 
     def to_dict(self) -> dict:
         """JSON-friendly dictionary."""
@@ -153,12 +231,195 @@ class LimitCheck:
         return d
 
 
-def _upper(
-    name: str, label: str, unit: str, value: np.ndarray, bound: float, t: np.ndarray, crank: int | None
-) -> LimitCheck:
-    i = int(np.argmax(value))
-    peak = float(value[i])
-    return LimitCheck(name, crank, peak, bound, bound - peak, (bound - peak) / abs(bound), float(t[i]), unit, label, i)
+def _words(kind: LimitKind, crank: int | None) -> str:
+    return f"{kind.words} of crank {crank}" if crank is not None else kind.words
+
+
+@dataclass(frozen=True)
+class Margin:
+    """One limit, for one crank and side, sample by sample (user units).
+
+    Attributes
+    ----------
+    name, side, crank : which limit (a key of ``KINDS``), "max" or "min", 1..3 or None.
+    value : (N,) the limited quantity at each sample (e.g. |tau_k| in N m).
+    limit : the bound.
+    t : (N,) sample times (s).
+    """
+
+    name: str
+    side: str
+    crank: int | None
+    value: np.ndarray
+    limit: float
+    t: np.ndarray
+
+    @property
+    def kind(self) -> LimitKind:
+        """What the limit is."""
+        return KINDS[self.name]
+
+    @property
+    def rel(self) -> np.ndarray:
+        """(N,) relative margin, >= 0 where respected (NaN values count as -inf)."""
+        d = self.limit - self.value if self.side == MAX else self.value - self.limit
+        r = d / max(abs(self.limit), 1e-300)
+        return np.where(np.isnan(r), -np.inf, r)
+
+    def exceeded(self, tol: float = TOL) -> np.ndarray:
+        """(N,) samples where the limit is broken beyond ``tol`` (relative)."""
+        return self.rel < -tol
+
+    @property
+    def label(self) -> str:
+        """Words for the user; the crank range names its side."""
+        w = _words(self.kind, self.crank)
+        return f"{w} ({self.side})" if self.name == "crank_range" else w
+
+    def worst(self) -> LimitCheck:
+        """The worst sample as a ``LimitCheck``."""
+        rel = self.rel
+        i = int(np.argmin(rel))
+        peak = float(self.value[i])
+        margin = self.limit - peak if self.side == MAX else peak - self.limit
+        return LimitCheck(
+            self.name, self.crank, peak, self.limit, margin, float(rel[i]), float(self.t[i]),
+            self.kind.unit, self.label, i, self.side,
+        )  # fmt: skip
+
+
+def sample_margins(
+    limits: Limits,
+    t: np.ndarray,
+    *,
+    alpha: np.ndarray | None = None,
+    alpha_dot: np.ndarray | None = None,
+    alpha_ddot: np.ndarray | None = None,
+    tau: np.ndarray | None = None,
+    s: np.ndarray | None = None,
+    cone: np.ndarray | None = None,
+    dk_margin: np.ndarray | None = None,
+    cond: np.ndarray | None = None,
+    jerk: np.ndarray | None = None,
+    torque_rate: np.ndarray | None = None,
+    ik_residual: np.ndarray | None = None,
+    ik_residual_max: float | None = None,
+    ik_cond: np.ndarray | None = None,
+    ik_cond_max: float | None = None,
+) -> list[Margin]:
+    """Per-sample margins of every limit whose bound is set and whose values are given.
+
+    Parameters
+    ----------
+    limits : the bounds (SI).
+    t : (N,) sample times (s).
+    alpha, alpha_dot, alpha_ddot, tau, s, jerk, torque_rate : (N, 3) crank angles (rad),
+        speeds (rad/s), accelerations (rad/s^2), torques (N m), strokes (m), jerks
+        (rad/s^3), torque rates (N m/s).
+    cone : (N,) spherical-joint cone angle (rad); dk_margin : (N,) or (N, k) DK validity
+        margins (the least is used); cond : (N,) force-system condition number.
+    ik_residual, ik_cond : (N,) IK residual (m) and Jacobian condition number, with their
+        bounds ``ik_residual_max`` (m) and ``ik_cond_max`` (not part of ``Limits``: the
+        IK is the quake check's own step).
+
+    Returns
+    -------
+    One ``Margin`` per limit, crank and side, in the order of ``KINDS``.
+    """
+    t = np.asarray(t, float)
+    per: list[tuple[str, str, np.ndarray, float]] = []  # (name, side, (N, 3) or (N,) SI values, SI bound)
+
+    def want(x: np.ndarray | None, bound: float | None) -> bool:
+        return x is not None and bound is not None
+
+    if want(tau, limits.torque):
+        per.append(("torque", MAX, np.abs(tau), limits.torque))
+    if want(alpha_dot, limits.speed):
+        per.append(("speed", MAX, np.abs(alpha_dot), limits.speed))
+    if want(alpha_ddot, limits.accel):
+        per.append(("accel", MAX, np.abs(alpha_ddot), limits.accel))
+    if want(tau, limits.stall_torque) and alpha_dot is not None and limits.no_load_speed is not None:
+        per.append(("torque_speed", MAX, motor_line_use(limits, tau, alpha_dot), 1.0))
+    if want(s, limits.stroke):
+        per.append(("stroke", MAX, np.abs(s), limits.stroke))
+    if want(torque_rate, limits.torque_rate):
+        per.append(("torque_rate", MAX, np.abs(torque_rate), limits.torque_rate))
+    if want(jerk, limits.jerk):
+        per.append(("jerk", MAX, np.abs(jerk), limits.jerk))
+    if want(alpha, limits.alpha_max):
+        per.append(("crank_range", MAX, alpha, limits.alpha_max))
+    if want(alpha, limits.alpha_min):
+        per.append(("crank_range", MIN, alpha, limits.alpha_min))
+    if want(cone, limits.cone):
+        per.append(("cone", MAX, np.asarray(cone), limits.cone))
+    if want(dk_margin, limits.dk_margin):
+        m = np.asarray(dk_margin, float)
+        per.append(("dk_margin", MIN, np.min(m, axis=1) if m.ndim == 2 else m, limits.dk_margin))
+    if want(cond, limits.cond_max):
+        per.append(("cond", MAX, np.asarray(cond), limits.cond_max))
+    if want(ik_residual, ik_residual_max):
+        per.append(("ik", MAX, np.where(np.isfinite(ik_residual), ik_residual, np.inf), ik_residual_max))
+    if want(ik_cond, ik_cond_max):
+        per.append(("ik_cond", MAX, np.asarray(ik_cond), ik_cond_max))
+    out = []
+    for name, side, value, bound in per:
+        kind = KINDS[name]
+        v = np.asarray(value, float) / kind.factor
+        lim = float(bound) / kind.factor
+        if kind.per_crank:
+            out.extend(Margin(name, side, k + 1, v[:, k], lim, t) for k in range(3))
+        else:
+            out.append(Margin(name, side, None, v, lim, t))
+    return out
+
+
+def motor_line_use(limits: Limits, tau: np.ndarray, alpha_dot: np.ndarray) -> np.ndarray:
+    """|tau| / stall_torque + |alpha_dot| / no_load_speed (<= 1 on the motor's torque-speed line)."""
+    return np.abs(tau) / limits.stall_torque + np.abs(alpha_dot) / limits.no_load_speed
+
+
+def torque_bound(limits: Limits, speed: np.ndarray | float) -> np.ndarray:
+    """The largest |tau| a crank may give at |alpha_dot| = ``speed`` (rad/s): the torque
+    limit and the motor line, whichever is lower; inf when neither is set, negative where
+    the speed alone leaves the motor line."""
+    v = np.abs(np.asarray(speed, float))
+    bound = np.full(v.shape, np.inf if limits.torque is None else limits.torque)
+    if limits.stall_torque is not None and limits.no_load_speed is not None:
+        bound = np.minimum(bound, limits.stall_torque * (1.0 - v / limits.no_load_speed))
+    return bound
+
+
+def evaluation_margins(
+    ev: Evaluation, limits: Limits, *, jerk: np.ndarray | None = None, torque_rate: np.ndarray | None = None
+) -> list[Margin]:
+    """``sample_margins`` of an evaluated trajectory (jerk and torque rate by finite
+    differences unless given, and only when limited)."""
+    t = ev.t
+    if limits.torque_rate is not None and torque_rate is None:
+        torque_rate = ddt(ev.tau, t)
+    if limits.jerk is not None and jerk is None:
+        jerk = ev.traj.alpha_dddot if getattr(ev.traj, "alpha_dddot", None) is not None else ddt(ev.traj.alpha_ddot, t)
+    return sample_margins(
+        limits, t, alpha=ev.traj.alpha, alpha_dot=ev.traj.alpha_dot, alpha_ddot=ev.traj.alpha_ddot, tau=ev.tau,
+        s=ev.s, cone=ev.cone, dk_margin=ev.margin, cond=ev.cond, jerk=jerk, torque_rate=torque_rate,
+    )  # fmt: skip
+
+
+def worst(margins: list[Margin]) -> list[LimitCheck]:
+    """The worst sample of each limit and crank; of the crank range, the side nearer its bound."""
+    out: list[LimitCheck] = []
+    where: dict[tuple[str, int | None], int] = {}
+    for m in margins:
+        c = m.worst()
+        key = (c.name, c.crank)
+        if key in where:  # the other side of the same range: keep the nearer one
+            j = where[key]
+            if c.margin_rel < out[j].margin_rel:
+                out[j] = c
+            continue
+        where[key] = len(out)
+        out.append(c)
+    return out
 
 
 def check(
@@ -171,92 +432,30 @@ def check(
     ev : the evaluated trajectory.
     limits : bounds (SI).
     jerk, torque_rate : (N, 3) optional derivatives when the limits include them
-        (rad/s^3, N m/s); by default estimated by finite differences.
+        (rad/s^3, N m/s); by default the trajectory's own third derivative, else
+        finite differences.
 
     Returns
     -------
     One LimitCheck per limit and crank (crank-range per crank gives the side that
     is closest to its bound).
     """
-    t = ev.t
-    out: list[LimitCheck] = []
-    per_crank = []
-    if limits.torque is not None:
-        per_crank.append(("torque", "torque", "N m", np.abs(ev.tau), limits.torque, 1.0))
-    if limits.speed is not None:
-        per_crank.append(("speed", "speed", "deg/s", np.abs(ev.traj.alpha_dot), limits.speed, DEG))
-    if limits.accel is not None:
-        per_crank.append(("accel", "acceleration", "deg/s^2", np.abs(ev.traj.alpha_ddot), limits.accel, DEG))
-    if limits.stall_torque is not None and limits.no_load_speed is not None:
-        ratio = np.abs(ev.tau) / limits.stall_torque + np.abs(ev.traj.alpha_dot) / limits.no_load_speed
-        per_crank.append(("torque_speed", "torque-speed line use", "", ratio, 1.0, 1.0))
-    if limits.stroke is not None:
-        per_crank.append(("stroke", "stroke", "m", np.abs(ev.s), limits.stroke, 1.0))
-    if limits.torque_rate is not None:
-        tr = torque_rate if torque_rate is not None else _ddt(ev.tau, t)
-        per_crank.append(("torque_rate", "torque rate", "N m/s", np.abs(tr), limits.torque_rate, 1.0))
-    if limits.jerk is not None:
-        j = jerk if jerk is not None else _ddt(ev.traj.alpha_ddot, t)
-        per_crank.append(("jerk", "jerk", "deg/s^3", np.abs(j), limits.jerk, DEG))
-    for name, words, unit, value, bound, factor in per_crank:
-        for k in range(3):
-            out.append(_upper(name, f"{words} of crank {k + 1}", unit, value[:, k] / factor, bound / factor, t, k + 1))
-    if limits.alpha_min is not None or limits.alpha_max is not None:
-        a = ev.traj.alpha / DEG
-        for k in range(3):
-            cands = []
-            if limits.alpha_max is not None:
-                cands.append(
-                    _upper(
-                        "crank_range", f"angle of crank {k + 1} (max)", "deg", a[:, k], limits.alpha_max / DEG, t, k + 1
-                    )
-                )
-            if limits.alpha_min is not None:
-                lo = _upper(
-                    "crank_range", f"angle of crank {k + 1} (min)", "deg", -a[:, k], -limits.alpha_min / DEG, t, k + 1
-                )
-                # Report the lower side in plain numbers: peak is the least angle.
-                cands.append(
-                    LimitCheck(
-                        lo.name,
-                        lo.crank,
-                        -lo.peak,
-                        -lo.limit,
-                        lo.margin,
-                        lo.margin / max(abs(lo.limit), 1e-12),
-                        lo.t_s,
-                        lo.unit,
-                        lo.label,
-                        lo.index,
-                    )
-                )
-            out.append(min(cands, key=lambda c: c.margin_rel))
-    if limits.cone is not None:
-        out.append(_upper("cone", "spherical-joint cone angle", "deg", ev.cone / DEG, limits.cone / DEG, t, None))
-    if limits.dk_margin is not None:
-        m = np.min(ev.margin, axis=1)
-        i = int(np.argmin(m))
-        mm = float(m[i]) - limits.dk_margin
-        out.append(
-            LimitCheck(
-                "dk_margin",
-                None,
-                float(m[i]),
-                limits.dk_margin,
-                mm,
-                mm / limits.dk_margin,
-                float(t[i]),
-                "",
-                "direct-kinematics validity margin",
-                i,
-            )
-        )
-    if limits.cond_max is not None:
-        out.append(_upper("cond", "condition number of the force system", "", ev.cond, limits.cond_max, t, None))
-    return out
+    return worst(evaluation_margins(ev, limits, jerk=jerk, torque_rate=torque_rate))
 
 
-def _ddt(x: np.ndarray, t: np.ndarray) -> np.ndarray:
+def within(limits: Limits, t: np.ndarray, tol: float = 0.0, **values: Any) -> np.ndarray:
+    """(N,) True at the samples where every limit given values (``sample_margins``) holds.
+
+    ``tol`` is relative (0: exact, as feasibility searches need).
+    """
+    ok = np.ones(len(t), bool)
+    for m in sample_margins(limits, t, **values):
+        ok &= m.rel >= -tol
+    return ok
+
+
+def ddt(x: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Time derivative by finite differences along the samples (zeros when fewer than 3)."""
     if len(t) < 3:
         return np.zeros_like(x)
     return np.gradient(x, t, axis=0)
@@ -267,13 +466,44 @@ def violations(checks: list[LimitCheck]) -> list[LimitCheck]:
     return sorted((c for c in checks if not c.ok), key=lambda c: c.margin_rel)
 
 
-def describe_violation(c: LimitCheck, t: np.ndarray | None = None, value: np.ndarray | None = None) -> str:
-    """One sentence in the user's terms, e.g. 'torque of crank 2 exceeds 1.5 N m by 18 % at t = 4.31 s'."""
-    over = -c.margin_rel * 100
+def sentence(c: LimitCheck, when: str = "", *, against_key: bool = False, residual_m: float | None = None) -> str:
+    """The one sentence for a broken limit, in the user's terms.
+
+    Parameters
+    ----------
+    c : the check.
+    when : where or when, appended ("at t = 4.31 s", "from t = 4.31 s to 4.36 s (record
+        time 19.3 s)", "at waypoint 2").
+    against_key : name the problem-file key of the bound instead of the excess
+        ("angle of crank 1 is 120 deg at waypoint 2, beyond alpha_max_deg = 110 deg"),
+        for what no timing can change.
+    residual_m : for the IK residual, the miss at the worst sample (m; inf: no solution).
+
+    Examples
+    --------
+    "torque of crank 2 exceeds 2 N m by 18 % (peak 2.36 N m) at t = 4.31 s",
+    "angle of crank 1 goes below 45 deg (to 44.2 deg) at t = 1.2 s",
+    "direct-kinematics validity margin falls to 0.0004 (needs >= 0.001) at t = 3 s".
+    """
     unit = f" {c.unit}" if c.unit else ""
-    if c.name == "dk_margin":
-        return f"{c.label} falls to {c.peak:.3g} (needs >= {c.limit:.3g}) at t = {c.t_s:.4g} s"
-    if c.name == "crank_range" and "(min)" in c.label:
-        words = c.label.replace(" (min)", "")
-        return f"{words} goes below {c.limit:.4g}{unit} (to {c.peak:.4g}{unit}) at t = {c.t_s:.4g} s"
-    return f"{c.label} exceeds {c.limit:.4g}{unit} by {over:.3g} % (peak {c.peak:.4g}{unit}) at t = {c.t_s:.4g} s"
+    at = f" {when}" if when else ""
+    if c.name == "ik":
+        res = c.peak if residual_m is None else residual_m
+        miss = f"misses by {res * 1e3:.3g} mm" if math.isfinite(res) else "has no solution"
+        return f"inverse kinematics {miss}: no pose of the mechanism reaches the target{at}"
+    if against_key:
+        if c.side == MIN and c.name == "dk_margin":
+            return f"{c.words} falls to {c.peak:.3g}{at}, below {c.key} = {c.limit:.3g}"
+        return f"{c.words} is {c.peak:.4g}{unit}{at}, beyond {c.key} = {c.limit:.4g}{unit}"
+    if c.name == "crank_range":
+        verb = "goes below" if c.side == MIN else "goes above"
+        return f"{c.words} {verb} {c.limit:.4g}{unit} (to {c.peak:.4g}{unit}){at}"
+    if c.side == MIN:
+        return f"{c.words} falls to {c.peak:.3g}{unit} (needs >= {c.limit:.3g}{unit}){at}"
+    return f"{c.words} exceeds {c.limit:.4g}{unit} by {-c.margin_rel * 100:.3g} % (peak {c.peak:.4g}{unit}){at}"
+
+
+def describe_violation(c: LimitCheck) -> str:
+    """``sentence`` at the worst sample's time, e.g.
+    'torque of crank 2 exceeds 1.5 N m by 18 % (peak 1.77 N m) at t = 4.31 s'."""
+    return sentence(c, f"at t = {c.t_s:.4g} s")

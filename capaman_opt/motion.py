@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 from scipy.interpolate import CubicSpline
@@ -30,16 +31,20 @@ class Trajectory:
     ----------
     t : (N,) times (s), increasing.
     alpha, alpha_dot, alpha_ddot : (N, 3) rad, rad/s, rad/s^2.
+    alpha_dddot : (N, 3) rad/s^3, the third derivative, where the motion knows it (every
+        ``Motion`` gives it; None for samples of unknown origin, e.g. a record's IK).
     """
 
     t: np.ndarray
     alpha: np.ndarray
     alpha_dot: np.ndarray
     alpha_ddot: np.ndarray
+    alpha_dddot: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         n = len(self.t)
-        for name in ("alpha", "alpha_dot", "alpha_ddot"):
+        names = ("alpha", "alpha_dot", "alpha_ddot") + (("alpha_dddot",) if self.alpha_dddot is not None else ())
+        for name in names:
             a = getattr(self, name)
             if np.shape(a) != (n, 3):
                 raise InputError(f"Trajectory.{name}: expected shape ({n}, 3), got {np.shape(a)}")
@@ -65,14 +70,35 @@ def uniform_times(duration: float, rate_hz: float, t0: float = 0.0) -> np.ndarra
     return t0 + np.linspace(0.0, duration, n)
 
 
+@runtime_checkable
+class Motion(Protocol):
+    """The one motion protocol: anything that gives crank angles and three derivatives in time.
+
+    Motion laws, timing schedules and the quake fit's node trajectories all implement it,
+    so every consumer (evaluation, limit checks with jerk and torque rate, export,
+    playback) takes any of them.
+
+    Attributes
+    ----------
+    t_start, duration : the motion is defined on [t_start, t_start + duration] (s).
+    """
+
+    t_start: float
+    duration: float
+
+    def sample(self, t: np.ndarray) -> Trajectory:
+        """The motion at times ``t`` (s), with ``alpha_dddot`` filled."""
+        ...
+
+
 class MotionLaw:
-    """A crank motion defined for t in [0, duration]."""
+    """A crank motion law defined for t in [t_start, t_start + duration] (a ``Motion``)."""
 
     duration: float
     t_start: float = 0.0  # first time of the law (s); it is defined on [t_start, t_start + duration]
 
     def sample(self, t: np.ndarray) -> Trajectory:  # pragma: no cover - interface
-        """Evaluate at times t (s)."""
+        """Evaluate at times t (s), with the third derivative."""
         raise NotImplementedError
 
     def key_angles(self) -> np.ndarray:
@@ -116,7 +142,8 @@ class _Segments(MotionLaw):
         self.t_start = float(self.times[0])
 
     @staticmethod
-    def blend(s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover
+    def blend(s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover
+        """The blend f(s) on [0, 1] and its first three derivatives."""
         raise NotImplementedError
 
     def sample(self, t: np.ndarray) -> Trajectory:
@@ -126,13 +153,14 @@ class _Segments(MotionLaw):
         t0, t1 = self.times[seg], self.times[seg + 1]
         T = (t1 - t0)[:, None]
         s = ((tt - t0) / (t1 - t0))[:, None]
-        f, fd, fdd = self.blend(s)
+        f, fd, fdd, fddd = self.blend(s)
         da = self.waypoints[seg + 1] - self.waypoints[seg]
         return Trajectory(
             t=t,
             alpha=self.waypoints[seg] + da * f,
             alpha_dot=da * fd / T,
             alpha_ddot=da * fdd / T**2,
+            alpha_dddot=da * fddd / T**3,
         )
 
     def key_angles(self) -> np.ndarray:
@@ -155,8 +183,8 @@ class Cubic(_Segments):
     name = "cubic"
 
     @staticmethod
-    def blend(s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        return 3 * s**2 - 2 * s**3, 6 * s - 6 * s**2, 6 - 12 * s
+    def blend(s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        return 3 * s**2 - 2 * s**3, 6 * s - 6 * s**2, 6 - 12 * s, np.full_like(s, -12.0)
 
 
 class Quintic(_Segments):
@@ -165,11 +193,12 @@ class Quintic(_Segments):
     name = "quintic"
 
     @staticmethod
-    def blend(s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def blend(s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         return (
             10 * s**3 - 15 * s**4 + 6 * s**5,
             30 * s**2 - 60 * s**3 + 30 * s**4,
             60 * s - 180 * s**2 + 120 * s**3,
+            60 - 360 * s + 360 * s**2,
         )
 
 
@@ -203,6 +232,7 @@ class Sine(MotionLaw):
             alpha=self.offset + self.amplitude * np.sin(arg),
             alpha_dot=self.amplitude * w * np.cos(arg),
             alpha_ddot=-self.amplitude * w**2 * np.sin(arg),
+            alpha_dddot=-self.amplitude * w**3 * np.cos(arg),
         )
 
     def describe(self) -> dict:
@@ -240,7 +270,7 @@ class Table(MotionLaw):
     def sample(self, t: np.ndarray) -> Trajectory:
         t = np.asarray(t, dtype=float)
         tt = np.clip(t, self.t_start, self.t_start + self.duration)
-        return Trajectory(t, self.spline(tt), self.spline(tt, 1), self.spline(tt, 2))
+        return Trajectory(t, self.spline(tt), self.spline(tt, 1), self.spline(tt, 2), self.spline(tt, 3))
 
     def key_angles(self) -> np.ndarray:
         return self.alpha_knots

@@ -65,11 +65,14 @@ class Source:
         return header_line
 
     def error(self, table: str | None, key: str | None, message: str) -> InputError:
-        """An InputError ``file:line: [table] key: message``."""
-        line = self.line_of(table, key)
-        where = f"{self.label}:{line}" if line else self.label
-        name = f"[{table}] {key}" if table and key else (f"[{table}]" if table else (key or ""))
-        return InputError(f"{where}: {name}: {message}" if name else f"{where}: {message}")
+        """An InputError ``file:line: [table] key: message`` (the location as fields)."""
+        return InputError(message, file=self.label, line=self.line_of(table, key), table=table, key=key)
+
+    def locate(self, e: InputError, table: str | None = None, key: str | None = None) -> InputError:
+        """The error ``e`` of a domain object, placed in this file (its own table and key win)."""
+        table = e.table or table
+        key = e.key or key
+        return e.located(file=self.label, line=self.line_of(table, key), table=table, key=key)
 
 
 class Section:
@@ -94,6 +97,10 @@ class Section:
     def error(self, key: str | None, message: str) -> InputError:
         """An InputError pointing at this table's key."""
         return self.src.error(self.name, key, message)
+
+    def locate(self, e: InputError, key: str | None = None) -> InputError:
+        """A domain object's error placed in this table (its own table and key win)."""
+        return self.src.locate(e, self.name, key)
 
     def raw(self, key: str, default: Any = _REQUIRED) -> Any:
         """The value as parsed, or the default; a missing required key is an error."""
@@ -289,7 +296,8 @@ def loads(text: str, path: Path | None = None) -> Problem:
     try:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
-        raise InputError(f"{src.label}: not valid TOML: {e}") from None
+        line = getattr(e, "lineno", None)
+        raise InputError(f"not valid TOML: {e}", file=src.label, line=line) from None
     for key in doc:
         if key not in TOP_LEVEL:
             raise src.error(None, key, f"unknown table or key{suggest(key, TOP_LEVEL)}; valid: {', '.join(TOP_LEVEL)}")
@@ -330,8 +338,7 @@ def _robot(sec: Section) -> Robot:
     try:
         return Robot(**kw)
     except InputError as e:
-        key = str(e).split(":")[0].replace("[robot] ", "")
-        raise sec.error(key, str(e).split(": ", 1)[1]) from None
+        raise sec.locate(e) from None
 
 
 def _inertia(sec: Section, key: str) -> tuple:
@@ -352,7 +359,7 @@ def _payload(sec: Section) -> Payload:
     try:
         return Payload(mass, tuple(float(x) for x in com), inertia)
     except InputError as e:
-        raise sec.error("inertia_kgm2", str(e).split(": ", 1)[1]) from None
+        raise sec.locate(e) from None
 
 
 def _load(sec: Section) -> Load:

@@ -114,9 +114,9 @@ class Payload:
 
     def __post_init__(self) -> None:
         if not math.isfinite(self.mass_kg) or self.mass_kg < 0:
-            raise InputError(f"[payload] mass_kg: expected a mass >= 0 kg, got {self.mass_kg}")
-        _check_finite("[payload] com_m", self.com_m)
-        _check_inertia("[payload] inertia_kgm2", self.inertia_kgm2, allow_zero=True)
+            raise InputError(f"expected a mass >= 0 kg, got {self.mass_kg}", table="payload", key="mass_kg")
+        _check_finite("payload", "com_m", self.com_m)
+        _check_inertia("payload", "inertia_kgm2", self.inertia_kgm2, allow_zero=True)
 
     def to_dict(self) -> dict:
         """JSON-friendly dictionary of every field."""
@@ -137,8 +137,8 @@ class Load:
     torque_Nm: Vec3 = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
-        _check_finite("[load] force_N", self.force_N)
-        _check_finite("[load] torque_Nm", self.torque_Nm)
+        _check_finite("load", "force_N", self.force_N)
+        _check_finite("load", "torque_Nm", self.torque_Nm)
 
     def to_dict(self) -> dict:
         """JSON-friendly dictionary of every field."""
@@ -211,38 +211,41 @@ def validate_robot(robot: Robot) -> None:
         v = getattr(robot, f.name)
         vals = np.ravel(np.array(v, dtype=float))
         if not np.all(np.isfinite(vals)):
-            raise InputError(f"[robot] {f.name}: expected finite numbers, got {v}")
+            raise InputError(f"expected finite numbers, got {v}", table="robot", key=f.name)
         if f.name in _POSITIVE and np.any(vals <= 0):
-            raise InputError(f"[robot] {f.name}: expected a positive value, got {v}")
+            raise InputError(f"expected a positive value, got {v}", table="robot", key=f.name)
         if f.name in _NONNEGATIVE and np.any(vals < 0):
-            raise InputError(f"[robot] {f.name}: expected a value >= 0, got {v}")
-    _check_inertia("[robot] platform_inertia_kgm2", robot.platform_inertia_kgm2)
+            raise InputError(f"expected a value >= 0, got {v}", table="robot", key=f.name)
+    _check_inertia("robot", "platform_inertia_kgm2", robot.platform_inertia_kgm2)
 
 
-def _check_finite(name: str, v: Vec3) -> None:
+def _check_finite(table: str, key: str, v: Vec3) -> None:
     a = np.array(v, dtype=float)
     if a.shape != (3,) or not np.all(np.isfinite(a)):
-        raise InputError(f"{name}: expected three finite numbers, got {v}")
+        raise InputError(f"expected three finite numbers, got {v}", table=table, key=key)
 
 
-def _check_inertia(name: str, m: Mat3, allow_zero: bool = False) -> None:
+def _check_inertia(table: str, key: str, m: Mat3, allow_zero: bool = False) -> None:
     a = np.array(m, dtype=float)
     if a.shape != (3, 3) or not np.all(np.isfinite(a)):
-        raise InputError(f"{name}: expected a 3x3 matrix (or 3 principal values), got {m}")
+        raise InputError(f"expected a 3x3 matrix (or 3 principal values), got {m}", table=table, key=key)
     if not np.allclose(a, a.T, rtol=1e-9, atol=1e-12):
-        raise InputError(f"{name}: the inertia matrix must be symmetric, got {m}")
+        raise InputError(f"the inertia matrix must be symmetric, got {m}", table=table, key=key)
     if allow_zero and not np.any(a):
         return
     eig = np.linalg.eigvalsh(a)
     if eig[0] <= 0:
         raise InputError(
-            f"{name}: the inertia must be positive definite, its smallest eigenvalue is {eig[0]:.3g} kg m^2"
+            f"the inertia must be positive definite, its smallest eigenvalue is {eig[0]:.3g} kg m^2",
+            table=table,
+            key=key,
         )
     # A rigid body's principal moments obey the triangle inequality.
     if eig[2] > eig[0] + eig[1] + 1e-12 * eig[2]:
         raise InputError(
-            f"{name}: principal moments {eig.round(9).tolist()} violate the triangle "
-            "inequality (no rigid body has them)"
+            f"principal moments {eig.round(9).tolist()} violate the triangle inequality (no rigid body has them)",
+            table=table,
+            key=key,
         )
 
 
