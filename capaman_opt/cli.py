@@ -26,16 +26,12 @@ def build_parser() -> argparse.ArgumentParser:
         description="Plan CaPaMan crank motions: inverse dynamics, optimal timing, earthquake reproduction.",
     )
     parser.add_argument("--version", action="version", version=f"capaman-opt {__version__}")
-    parser.add_argument("-v", "--verbose", action="store_true", help="log what the package does")
+    parser.add_argument(
+        "-v", "--verbose", action="store_true", help="log the solver steps (each IPOPT build and solve) to stderr"
+    )
     sub = parser.add_subparsers(dest="verb", metavar="VERB")
     for verb in VERBS:
-        try:
-            mod = importlib.import_module(f".commands.{verb}", __package__)
-        except ModuleNotFoundError as e:  # a verb not built yet must not break the others
-            if e.name and e.name.endswith(f"commands.{verb}"):
-                continue
-            raise
-        mod.add_parser(sub)
+        importlib.import_module(f"capaman_opt.commands.{verb}").add_parser(sub)
     return parser
 
 
@@ -46,7 +42,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.verb is None:
         parser.print_help()
         return 2
-    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(message)s")
+    logging.basicConfig(level=logging.WARNING, format="%(name)s: %(message)s")
+    logging.getLogger("capaman_opt").setLevel(logging.INFO if args.verbose else logging.WARNING)
     try:
         return int(args.func(args))
     except CapamanError as e:

@@ -118,16 +118,21 @@ class MotionLaw:
 
 
 def _check_waypoints(waypoints: np.ndarray, times: np.ndarray, where: str) -> tuple[np.ndarray, np.ndarray]:
+    table = where.strip("[]") or None  # "[motion]" -> the table the waypoints come from
     w = np.asarray(waypoints, dtype=float)
     t = np.asarray(times, dtype=float)
     if w.ndim != 2 or w.shape[1] != 3 or w.shape[0] < 2:
-        raise InputError(f"{where} waypoints_deg: expected a list of at least two [a1, a2, a3], got shape {w.shape}")
+        raise InputError(
+            f"expected a list of at least two [a1, a2, a3], got shape {w.shape}", table=table, key="waypoints_deg"
+        )
     if t.shape != (w.shape[0],):
-        raise InputError(f"{where} times_s: expected {w.shape[0]} times (one per waypoint), got {t.size}")
+        raise InputError(f"expected {w.shape[0]} times (one per waypoint), got {t.size}", table=table, key="times_s")
     dt = np.diff(t)
     if np.any(dt <= 0):
         i = int(np.flatnonzero(dt <= 0)[0])
-        raise InputError(f"{where} times_s: times must increase, but times_s[{i + 1}] = {t[i + 1]} <= {t[i]}")
+        raise InputError(
+            f"times must increase, but times_s[{i + 1}] = {t[i + 1]} <= {t[i]}", table=table, key="times_s"
+        )
     return w, t
 
 
@@ -218,9 +223,9 @@ class Sine(MotionLaw):
         self.freq = np.asarray(freq_hz, float).reshape(3)
         self.phase = np.asarray(phase, float).reshape(3)
         if not duration > 0:
-            raise InputError(f"[motion] duration_s: expected a positive duration, got {duration}")
+            raise InputError(f"expected a positive duration, got {duration}", table="motion", key="duration_s")
         if np.any(self.freq < 0):
-            raise InputError(f"[motion] freq_hz: expected frequencies >= 0, got {self.freq.tolist()}")
+            raise InputError(f"expected frequencies >= 0, got {self.freq.tolist()}", table="motion", key="freq_hz")
         self.duration = float(duration)
 
     def sample(self, t: np.ndarray) -> Trajectory:
@@ -253,13 +258,15 @@ class Table(MotionLaw):
         t = np.asarray(t, float)
         alpha = np.asarray(alpha, float)
         if t.ndim != 1 or t.size < 4:
-            raise InputError(f"{source or 'table'}: expected at least 4 rows, got {t.size}")
+            raise InputError(f"expected at least 4 rows, got {t.size}", file=source or "table")
         if alpha.shape != (t.size, 3):
-            raise InputError(f"{source or 'table'}: expected 3 crank columns, got shape {alpha.shape}")
+            raise InputError(f"expected 3 crank columns, got shape {alpha.shape}", file=source or "table")
         dt = np.diff(t)
         if np.any(dt <= 0):
             i = int(np.flatnonzero(dt <= 0)[0])
-            raise InputError(f"{source or 'table'}: t_s must increase, but row {i + 2} has t_s = {t[i + 1]} <= {t[i]}")
+            raise InputError(
+                f"t_s must increase, but row {i + 2} has t_s = {t[i + 1]} <= {t[i]}", file=source or "table"
+            )
         self.t_start = float(t[0])
         self.t_knots = t
         self.alpha_knots = alpha

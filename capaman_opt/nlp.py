@@ -16,6 +16,7 @@ IPOPT and compilation options have one home here as well: ``ipopt_options`` and
 
 from __future__ import annotations
 
+import logging
 import os
 import shutil
 import tempfile
@@ -28,6 +29,7 @@ import casadi as ca
 import numpy as np
 
 Progress = Callable[[dict], None]
+log = logging.getLogger(__name__)  # ``capaman-opt --verbose`` shows these lines
 
 
 # ---------------------------------------------------------------------- options
@@ -290,8 +292,11 @@ class NLP:
             "iteration_callback": self.callback,
         }
         opts.update(options or {})
+        self.name = name
         self.solver = ca.nlpsol(name, "ipopt", {"x": x, "f": f, "g": g, "p": p}, opts)
         self.build_s = time.perf_counter() - t0
+        log.info("%s: built (%d variables, %d constraints, %d parameters) in %.3f s", name, self.nx, self.ng, self.np,
+                 self.build_s)  # fmt: skip
 
     def solve(
         self,
@@ -324,6 +329,8 @@ class NLP:
         solve_s = time.perf_counter() - t0
         st = self.solver.stats()
         status = str(st.get("return_status", "unknown"))
+        log.info("%s%s: %s after %d iterations, objective %.6g, %.3f s", self.name, f" ({phase})" if phase else "",
+                 status, int(st.get("iter_count", 0)), float(out["f"]), solve_s)  # fmt: skip
         return Outcome(
             status=status,
             success=bool(st.get("success", False)) or status in SUCCESS,

@@ -1,6 +1,6 @@
 """Simulation of a given crank motion: sample the law, evaluate the model, check limits.
 
-Pure core (no files, no printing): ``simulate(problem)`` returns a
+Pure core (no files, no printing): ``simulate(motion, model, limits)`` returns a
 ``Simulation`` that the ``simulate`` verb writes out.
 """
 
@@ -12,7 +12,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from capaman_opt.errors import InputError
-from capaman_opt.io.problem_file import Problem
 from capaman_opt.limits import LimitCheck, Limits, check
 from capaman_opt.model.model import Evaluation, Model
 from capaman_opt.motion import MotionLaw, uniform_times
@@ -24,13 +23,13 @@ class Simulation:
 
     Attributes
     ----------
-    problem : the problem simulated.
+    motion : the motion simulated.
     model : the model used.
     evaluation : the motion evaluated at the export rate.
-    checks : limit checks (empty when the problem has no ``[limits]``).
+    checks : limit checks (empty when no limits are given).
     """
 
-    problem: Problem
+    motion: MotionLaw
     model: Model
     evaluation: Evaluation
     checks: list[LimitCheck]
@@ -61,33 +60,26 @@ def _check_range(alpha: np.ndarray, limits: Limits, where) -> None:
         )
 
 
-def simulate(problem: Problem, rate_hz: float | None = None, model: Model | None = None) -> Simulation:
-    """Evaluate the problem's ``[motion]`` at the export rate.
+def simulate(motion: MotionLaw, model: Model, limits: Limits | None = None, rate_hz: float = 1000.0) -> Simulation:
+    """Evaluate a crank motion at ``rate_hz`` and check it against the limits.
 
     Parameters
     ----------
-    problem : a parsed problem with a ``[motion]`` table.
-    rate_hz : sampling rate (default: ``[export] rate_hz``).
-    model : a model to reuse (default: built from the problem's parameters).
+    motion : the crank motion (any motion law).
+    model : the model (parameters, payload, load).
+    limits : the limits to check (None: none checked).
+    rate_hz : sampling rate (Hz).
 
     Returns
     -------
-    Simulation. Raises InputError when the motion is missing, leaves the DK's
-    validity region or the crank range (naming the sample time).
+    Simulation. Raises InputError when the motion leaves the DK's validity region or the
+    crank range (naming the waypoint or the sample time).
     """
-    if problem.motion is None:
-        raise problem.source.error(None, None, "no [motion] table: nothing to simulate")
-    if problem.motion_options.get("optimise_times"):
-        raise problem.source.error(
-            "motion", "times_s", '"optimise" asks for an optimisation: use `capaman-opt optimise`'
-        )
-    model = model or Model(problem.robot, problem.payload, problem.load)
-    check_reachable(model, problem.motion, problem.limits)
-    rate = rate_hz or problem.export.rate_hz
-    t = uniform_times(problem.motion.duration, rate, t0=problem.motion.t_start)
-    traj = problem.motion.sample(t)
-    if problem.limits is not None:
-        _check_range(traj.alpha, problem.limits, lambda i: f"t = {t[i]:.6g} s")
+    check_reachable(model, motion, limits)
+    t = uniform_times(motion.duration, rate_hz, t0=motion.t_start)
+    traj = motion.sample(t)
+    if limits is not None:
+        _check_range(traj.alpha, limits, lambda i: f"t = {t[i]:.6g} s")
     ev = model.evaluate(traj)
-    checks = check(ev, problem.limits) if problem.limits is not None else []
-    return Simulation(problem, model, ev, checks)
+    checks = check(ev, limits) if limits is not None else []
+    return Simulation(motion, model, ev, checks)

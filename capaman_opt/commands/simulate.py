@@ -12,8 +12,10 @@ import argparse
 import sys
 from pathlib import Path
 
+from capaman_opt.errors import InputError
 from capaman_opt.io import export, problem_file
 from capaman_opt.limits import describe_violation, violations
+from capaman_opt.model import Model
 from capaman_opt.plots import simulate as plots
 from capaman_opt.simulate import simulate
 
@@ -34,8 +36,15 @@ def run(args: argparse.Namespace) -> int:
     path = Path(args.problem) if args.problem else default_problem_path()
     problem = problem_file.load(path)
     if args.rate is not None and not args.rate > 0:
-        raise problem_file.InputError(f"--rate: expected a positive rate in Hz, got {args.rate}")
-    sim = simulate(problem, rate_hz=args.rate)
+        raise InputError(f"expected a positive rate in Hz, got {args.rate}", key="--rate")
+    if problem.motion is None:
+        raise problem.source.error(None, None, "no [motion] table: nothing to simulate")
+    if problem.motion_options.get("optimise_times"):
+        raise problem.source.error(
+            "motion", "times_s", '"optimise" asks for an optimisation: use `capaman-opt optimise`'
+        )
+    model = Model(problem.robot, problem.payload, problem.load)
+    sim = simulate(problem.motion, model, problem.limits, rate_hz=args.rate or problem.export.rate_hz)
     ev = sim.evaluation
     cols = export.trajectory_columns(ev)
     summary = {

@@ -428,13 +428,19 @@ def parse_motion(sec: Section, base: Path, options: dict) -> MotionLaw:
                 raise sec.error("times_s", f"times must increase, got {t.tolist()}")
         sec.finish()
         cls = Cubic if law == "cubic" else Quintic
-        return cls(w * DEG, t, where="[motion]")
+        try:
+            return cls(w * DEG, t, where="[motion]")
+        except InputError as e:
+            raise sec.locate(e) from None
     if law == "sine":
         vals = {k: sec.vec3(k) for k in ("offset_deg", "amplitude_deg", "freq_hz")}
         phase = sec.vec3("phase_deg", [0.0, 0.0, 0.0])
         dur = sec.number("duration_s", positive=True)
         sec.finish()
-        return Sine(vals["offset_deg"] * DEG, vals["amplitude_deg"] * DEG, vals["freq_hz"], phase * DEG, dur)
+        try:
+            return Sine(vals["offset_deg"] * DEG, vals["amplitude_deg"] * DEG, vals["freq_hz"], phase * DEG, dur)
+        except InputError as e:
+            raise sec.locate(e) from None
     # table
     rel = sec.string("file")
     sec.finish()
@@ -458,20 +464,22 @@ def read_crank_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
     try:
         fh = open(path, newline="", encoding="utf-8")
     except OSError:
-        raise InputError(f"{path}: cannot open the crank table") from None
+        raise InputError("cannot open the crank table", file=str(path)) from None
     with fh:
         try:
             rows = list(csv.reader(fh))
         except (csv.Error, UnicodeDecodeError) as e:
-            raise InputError(f"{path}: not a readable CSV file ({e})") from None
+            raise InputError(f"not a readable CSV file ({e})", file=str(path)) from None
     rows = [(i, r) for i, r in enumerate(rows, 1) if r and not r[0].lstrip().startswith("#")]
     if not rows:
-        raise InputError(f"{path}: empty crank table")
+        raise InputError("empty crank table", file=str(path))
     hline, header = rows[0]
     header = [h.strip() for h in header]
     missing = [c for c in CRANK_COLUMNS if c not in header]
     if missing:
-        raise InputError(f"{path}:{hline}: missing column(s) {', '.join(missing)}; expected {', '.join(CRANK_COLUMNS)}")
+        raise InputError(
+            f"missing column(s) {', '.join(missing)}; expected {', '.join(CRANK_COLUMNS)}", file=str(path), line=hline
+        )
     idx = [header.index(c) for c in CRANK_COLUMNS]
     data = []
     for line, r in rows[1:]:
@@ -479,17 +487,19 @@ def read_crank_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
             vals = [float(r[j]) for j in idx]
         except (ValueError, IndexError):
             raise InputError(
-                f"{path}:{line}: expected numbers in columns {', '.join(CRANK_COLUMNS)}, got {r}"
+                f"expected numbers in columns {', '.join(CRANK_COLUMNS)}, got {r}", file=str(path), line=line
             ) from None
         if not all(math.isfinite(v) for v in vals):
-            raise InputError(f"{path}:{line}: non-finite value in {r}")
+            raise InputError(f"non-finite value in {r}", file=str(path), line=line)
         data.append(vals)
     if len(data) < 4:
-        raise InputError(f"{path}: expected at least 4 data rows, got {len(data)}")
+        raise InputError(f"expected at least 4 data rows, got {len(data)}", file=str(path))
     a = np.array(data)
     bad = np.flatnonzero(np.diff(a[:, 0]) <= 0)
     if bad.size:
-        raise InputError(f"{path}:{rows[bad[0] + 2][0]}: t_s must increase ({a[bad[0] + 1, 0]} after {a[bad[0], 0]})")
+        raise InputError(
+            f"t_s must increase ({a[bad[0] + 1, 0]} after {a[bad[0], 0]})", file=str(path), line=rows[bad[0] + 2][0]
+        )
     return a[:, 0], a[:, 1:]
 
 
