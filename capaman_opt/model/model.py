@@ -15,8 +15,10 @@ evaluated in one call, never sample by sample in Python.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections import OrderedDict
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -99,6 +101,39 @@ class IKResult:
     converged: np.ndarray
 
 
+MAP_CACHE_SIZE = 32  # mapped Functions kept per Model
+
+
+class BoundedCache:
+    """A least-recently-used cache of at most ``size`` entries.
+
+    Parameters
+    ----------
+    size : the most entries kept; the least recently used goes first.
+    """
+
+    def __init__(self, size: int) -> None:
+        self.size = size
+        self._d: OrderedDict = OrderedDict()
+
+    def get(self, key: Any, make: Callable[[], Any]) -> Any:
+        """The entry for ``key``, made by ``make()`` when absent."""
+        if key in self._d:
+            self._d.move_to_end(key)
+            return self._d[key]
+        value = make()
+        self._d[key] = value
+        if len(self._d) > self.size:
+            self._d.popitem(last=False)
+        return value
+
+    def __len__(self) -> int:
+        return len(self._d)
+
+    def __contains__(self, key: Any) -> bool:
+        return key in self._d
+
+
 class Model:
     """CasADi Functions of the CaPaMan model for one parameter set, built once.
 
@@ -143,16 +178,18 @@ class Model:
             ["alpha", "margin"],
         )
         self._ik_cache: dict[tuple[int, ...], tuple[ca.Function, ca.Function]] = {}
-        self._map_cache: dict[tuple[str, int], ca.Function] = {}
+        # Mapped Functions per (name, sample count): bounded, since every record length is a new count.
+        self._map_cache = BoundedCache(MAP_CACHE_SIZE)
 
     # ------------------------------------------------------------------ mapping
     def mapped(self, name: str, n: int) -> ca.Function:
         """The Function ``name`` mapped over n samples (cached)."""
-        key = (name, n)
-        if key not in self._map_cache:
-            fun = getattr(self, name) if isinstance(name, str) else name
-            self._map_cache[key] = fun.map(n, "serial")
-        return self._map_cache[key]
+        fun = getattr(self, name)
+        return self._map_cache.get((name, n), lambda: fun.map(n, "serial"))
+
+    def cache_info(self) -> dict[str, int]:
+        """How many mapped Functions (and their bound) and IK Functions this model holds."""
+        return {"mapped": len(self._map_cache), "mapped_max": self._map_cache.size, "ik": len(self._ik_cache)}
 
     # ------------------------------------------------------------------ kinematics
     def direct(self, alpha: np.ndarray) -> dict[str, np.ndarray]:
@@ -288,16 +325,13 @@ class Model:
         rf, jac = self._ik_functions(tuple(idx))
         a0 = np.full(3, math.radians(62.0)) if alpha0 is None else np.asarray(alpha0, float)
         key = ("ik_acc", tuple(idx), n)
-        if key not in self._map_cache:
-            self._map_cache[key] = rf.mapaccum(n)
-        alpha = np.array(self._map_cache[key](a0, tgt.T)).T
+        alpha = np.array(self._map_cache.get(key, lambda: rf.mapaccum(n))(a0, tgt.T)).T
         pose = self.direct(alpha)["pose"]
         residual = np.max(np.abs(pose[:, idx] - tgt), axis=1)
         residual = np.where(np.isfinite(residual), residual, np.inf)
         jk = ("ik_jac", tuple(idx), n)
-        if jk not in self._map_cache:
-            self._map_cache[jk] = jac.map(n, "serial")
-        jm = np.array(self._map_cache[jk](alpha.T)).T.reshape(n, 3, 3).transpose(0, 2, 1)
+        jmap = self._map_cache.get(jk, lambda: jac.map(n, "serial"))
+        jm = np.array(jmap(alpha.T)).T.reshape(n, 3, 3).transpose(0, 2, 1)
         with np.errstate(invalid="ignore", divide="ignore"):
             sv = np.linalg.svd(np.nan_to_num(jm), compute_uv=False)
             cond = np.where(sv[:, -1] > 0, sv[:, 0] / np.maximum(sv[:, -1], 1e-300), np.inf)
