@@ -18,7 +18,6 @@ from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 
 from capaman_opt.errors import InputError
 
@@ -271,6 +270,8 @@ class Table(MotionLaw):
         self.t_knots = t
         self.alpha_knots = alpha
         self.source = source
+        from scipy.interpolate import CubicSpline  # here: SciPy is slow to import, and most runs need no table
+
         self.spline = CubicSpline(self.t_knots, alpha, axis=0)
         self.duration = float(t[-1] - t[0])
 

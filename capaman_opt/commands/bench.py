@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from capaman_opt import bench
 from capaman_opt.bench import SECTIONS
+from capaman_opt.bench import run as run_sections
 from capaman_opt.errors import InputError
 
 
@@ -23,5 +23,5 @@ def run(args: argparse.Namespace) -> int:
     bad = [s for s in chosen if s not in SECTIONS]
     if bad:
         raise InputError(f"--only: unknown section(s) {', '.join(bad)}; expected some of {', '.join(SECTIONS)}")
-    bench.run(lambda line: print(line, flush=True), chosen, quick=args.quick)
+    run_sections(lambda line: print(line, flush=True), chosen, quick=args.quick)
     return 0

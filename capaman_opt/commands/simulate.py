@@ -12,14 +12,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from capaman_opt.commands import default_problem_path, out_dir
 from capaman_opt.errors import InputError
-from capaman_opt.io import export, problem_file
-from capaman_opt.limits import describe_violation, violations
-from capaman_opt.model import Model
-from capaman_opt.plots import simulate as plots
-from capaman_opt.simulate import simulate
-
-from . import default_problem_path, out_dir
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -33,6 +27,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Parse -> simulate -> write; returns the exit code."""
+    # The heavy modules load here, not at import: `capaman-opt --help` must start fast.
+    from capaman_opt.io import export, problem_file
+    from capaman_opt.limits import describe_violation, violations
+    from capaman_opt.model import Model
+    from capaman_opt.plots import simulate as plots
+    from capaman_opt.simulate import simulate
+
     path = Path(args.problem) if args.problem else default_problem_path()
     problem = problem_file.load(path)
     if args.rate is not None and not args.rate > 0:
