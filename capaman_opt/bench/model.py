@@ -9,13 +9,12 @@ the same run. The timing and earthquake sections live in ``bench_timing`` and
 from __future__ import annotations
 
 import math
-import shutil
 import time
 from collections.abc import Callable
 
-import casadi as ca
 import numpy as np
 
+from capaman_opt.model import compiled
 from capaman_opt.model.model import Model
 from capaman_opt.model.params import Robot
 
@@ -104,7 +103,8 @@ def _time(fn: Callable[[], object], repeat: int = 3) -> float:
     return best
 
 
-def _states(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def random_states(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """N random crank states inside the workspace: angles 55..125 deg, speeds, accelerations (SI)."""
     rng = np.random.default_rng(seed)
     return (
         np.radians(rng.uniform(55, 125, (n, 3))),
@@ -113,23 +113,13 @@ def _states(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     )
 
 
-def jit_tau_function(model: Model) -> ca.Function | None:
-    """The torque Function compiled with CasADi's JIT (system C compiler), or None if none is found."""
-    if not (shutil.which("gcc") or shutil.which("cc")):
-        return None
-    a, b, c = (ca.SX.sym(n, 3) for n in ("alpha", "alpha_dot", "alpha_ddot"))
-    opts = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"], "verbose": False}}
-    try:
-        return ca.Function("tau_jit", [a, b, c], [model.tau_fun(a, b, c)], opts)
-    except RuntimeError:
-        return None
-
-
 def run_model(print_line: Callable[[str], None], sizes: tuple[int, ...] = (10**3, 10**5, 10**6)) -> None:
-    """Throughput of batched DK + inverse dynamics, CasADi vs NumPy, same run."""
+    """Throughput of batched DK + inverse dynamics (crank torques): the model's default
+    (compiled) path, CasADi's virtual machine and the NumPy twin, side by side in one run."""
     robot = Robot()
     t0 = time.perf_counter()
     model = Model(robot)
+    vm = Model(robot, compiled=False)
     build = time.perf_counter() - t0
     f = model.tau_fun
     print_line(
@@ -137,45 +127,41 @@ def run_model(print_line: Callable[[str], None], sizes: tuple[int, ...] = (10**3
         f"{f.n_instructions()} SX instructions, full evaluation graph = {model.id.n_instructions()}"
     )
     t0 = time.perf_counter()
-    fj = jit_tau_function(model)
-    jit_build = time.perf_counter() - t0
-    print_line(
-        f"model: JIT compile of the torque graph: {jit_build:.2f} s"
-        if fj
-        else "model: JIT not available (no C compiler)"
+    model.numeric("tau_fun")
+    load = time.perf_counter() - t0
+    how = (
+        f"compiled to C (loaded or built in {load:.2f} s; cache {compiled.cache_dir()})"
+        if model.compiled
+        else "CasADi's virtual machine (no C compiler, or CAPAMAN_OPT_JIT=0)"
     )
-    a, ad, add = _states(1000)
+    print_line(f"model: default evaluation path: {how}")
+    a, ad, add = random_states(1000)
     ref = model.torques(a, ad, add)
     err = np.abs(numpy_tau(robot, a, ad, add) - ref).max()
-    print_line(f"model: NumPy twin agrees with CasADi to {err:.1e} N m (finite-difference derivatives)")
+    err_vm = np.abs(vm.torques(a, ad, add) - ref).max()
+    print_line(f"model: NumPy twin agrees to {err:.1e} N m (finite-difference derivatives), the VM to {err_vm:.1e} N m")
     print_line(
-        f"{'samples':>9} | {'CasADi VM':>12} | {'VM 2 threads':>12} | {'CasADi JIT':>12} | {'NumPy':>12} | "
-        "VM speed vs NumPy | JIT speed vs NumPy"
+        f"{'samples':>9} | {'default':>12} | {'CasADi VM':>12} | {'NumPy twin':>12} | default vs NumPy | "
+        f"VM vs NumPy | us/sample (default)"
     )
     for n in sizes:
-        _model_row(print_line, robot, f, fj, n)
+        _model_row(print_line, robot, model, vm, n)
 
 
-def _model_row(print_line: Callable[[str], None], robot: Robot, f: ca.Function, fj: ca.Function | None, n: int) -> None:
-    a, ad, add = _states(n)
-    args = (a.T.copy(), ad.T.copy(), add.T.copy())
+def _model_row(print_line: Callable[[str], None], robot: Robot, model: Model, vm: Model, n: int) -> None:
+    a, ad, add = random_states(n)
     rep = 3 if n <= 10**5 else 1
-    fm, ft = f.map(n, "serial"), f.map(n, "thread", 2)
-    t_vm = _time(lambda: fm(*args), rep)
-    t_th = _time(lambda: ft(*args), rep)
-    t_jit = math.nan
-    if fj is not None:
-        fjm = fj.map(n, "serial")
-        t_jit = _time(lambda: fjm(*args), rep)
+    model.torques(a[:2], ad[:2], add[:2])
+    t_def = _time(lambda: model.torques(a, ad, add), rep)
+    t_vm = _time(lambda: vm.torques(a, ad, add), rep)
     t_np = _time(lambda: numpy_tau(robot, a, ad, add), rep)
 
     def rate(t: float) -> str:
-        return f"{n / t:>9.3g}/s" if math.isfinite(t) else f"{'n/a':>11}"
+        return f"{n / t:>9.3g}/s"
 
-    r_jit = f"{t_np / t_jit:.2f}x" if math.isfinite(t_jit) else "n/a"
     print_line(
-        f"{n:>9} | {rate(t_vm):>12} | {rate(t_th):>12} | {rate(t_jit):>12} | {rate(t_np):>12} | "
-        f"{t_np / t_vm:>16.2f}x | {r_jit:>18}"
+        f"{n:>9} | {rate(t_def):>12} | {rate(t_vm):>12} | {rate(t_np):>12} | {t_np / t_def:>15.2f}x | "
+        f"{t_np / t_vm:>10.2f}x | {t_def / n * 1e6:>8.2f}"
     )
 
 

@@ -15,6 +15,7 @@ evaluated in one call, never sample by sample in Python.
 from __future__ import annotations
 
 import math
+import os
 from collections import OrderedDict
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -24,6 +25,7 @@ import casadi as ca
 import numpy as np
 
 from capaman_opt.errors import InputError
+from capaman_opt.model import compiled as compiled_mod
 from capaman_opt.model.dynamics import condition_numbers, inverse_dynamics
 from capaman_opt.model.kinematics import POSE_NAMES, direct_kinematics, ik_height_margin, ik_orientation_height
 from capaman_opt.model.params import Load, Payload, Robot
@@ -102,6 +104,8 @@ class IKResult:
 
 
 MAP_CACHE_SIZE = 32  # mapped Functions kept per Model
+_THREAD_MIN = 20_000  # samples from which a batch is split over threads (below, thread start-up costs more)
+_THREADS = max(1, min(os.cpu_count() or 1, 8))
 
 
 class BoundedCache:
@@ -142,6 +146,12 @@ class Model:
     robot : geometry and masses (default: the prototype preset).
     payload : optional specimen on the platform.
     load : optional constant external wrench.
+    compiled : evaluate numerically with the Functions compiled to C (``model.compiled``:
+        built once per machine, cached on disk); None (default) compiles unless
+        ``CAPAMAN_OPT_JIT=0`` or no C compiler is found; False uses CasADi's VM.
+
+    The SX Functions (``dk``, ``id``, ``tau_fun``, ``ik_zpp``) are for symbolic work (AD,
+    NLPs); ``mapped`` (and every batch method) evaluates their compiled twins.
     """
 
     def __init__(
@@ -149,8 +159,10 @@ class Model:
         robot: Robot | None = None,
         payload: Payload | None = None,
         load: Load | None = None,
+        compiled: bool | None = None,
     ) -> None:
         self.robot = robot or Robot()
+        self.compiled = compiled_mod.enabled() if compiled is None else bool(compiled and compiled_mod.enabled())
         self.payload = payload
         self.load = load
         alpha = ca.SX.sym("alpha", 3)
@@ -180,12 +192,50 @@ class Model:
         self._ik_cache: dict[tuple[int, ...], tuple[ca.Function, ca.Function]] = {}
         # Mapped Functions per (name, sample count): bounded, since every record length is a new count.
         self._map_cache = BoundedCache(MAP_CACHE_SIZE)
+        self._numeric: dict[str, ca.Function] = {}
 
     # ------------------------------------------------------------------ mapping
+    def numeric(self, name: str) -> ca.Function:
+        """The Function ``name`` for numeric evaluation: compiled to C when ``compiled``, else the SX one."""
+        if name not in self._numeric:
+            fun = getattr(self, name)
+            self._numeric[name] = compiled_mod.compile_function(fun) if self.compiled else fun
+        return self._numeric[name]
+
     def mapped(self, name: str, n: int) -> ca.Function:
-        """The Function ``name`` mapped over n samples (cached)."""
-        fun = getattr(self, name)
-        return self._map_cache.get((name, n), lambda: fun.map(n, "serial"))
+        """The Function ``name`` mapped over n samples, for numeric evaluation (cached).
+
+        Long batches run on every core (CasADi's thread map): the samples are independent.
+        """
+        fun = self.numeric(name)
+        mode = ("thread", _THREADS) if n >= _THREAD_MIN and _THREADS > 1 else ("serial",)
+        return self._map_cache.get((name, n), lambda: fun.map(n, *mode))
+
+    def run(self, name: str, *inputs: np.ndarray) -> list[np.ndarray]:
+        """Evaluate the Function ``name`` on N samples, sample-major arrays in and out.
+
+        Parameters
+        ----------
+        name : "dk", "id", "tau_fun" or "ik_zpp".
+        *inputs : (N, k_i) arrays, one per input of the Function.
+
+        Returns
+        -------
+        (N, m_j) arrays, one per output. The arrays are handed to the (compiled, mapped)
+        Function as buffers: no conversion through CasADi matrices, which would cost more
+        than the evaluation itself.
+        """
+        args = [np.ascontiguousarray(x, dtype=float) for x in inputs]
+        n = args[0].shape[0]
+        fun = self.mapped(name, n)
+        outs = [np.empty((n, fun.size1_out(j))) for j in range(fun.n_out())]
+        buf, trigger = fun.buffer()
+        for i, a in enumerate(args):
+            buf.set_arg(i, memoryview(a))
+        for j, o in enumerate(outs):
+            buf.set_res(j, memoryview(o))
+        trigger()
+        return outs
 
     def cache_info(self) -> dict[str, int]:
         """How many mapped Functions (and their bound) and IK Functions this model holds."""
@@ -205,14 +255,8 @@ class Model:
         ``H[:, :, k]`` the point of leg k, ``R`` (N, 3, 3), ``margin`` (N, 2).
         """
         a = _as_samples(alpha, "alpha")
-        out = self.mapped("dk", a.shape[0])(a.T)
-        return {
-            "pose": np.array(out[0]).T,
-            "s": np.array(out[1]).T,
-            "H": _mats(out[2]),
-            "R": _mats(out[3]),
-            "margin": np.array(out[4]).T,
-        }
+        pose, s, H, R, margin = self.run("dk", a)
+        return {"pose": pose, "s": s, "H": _mats(H), "R": _mats(R), "margin": margin}
 
     def require_reachable(self, alpha: np.ndarray, labels: Sequence[str], table: str = "[motion]") -> None:
         """Refuse crank angles where the direct kinematics has no real pose.
@@ -259,8 +303,7 @@ class Model:
         else:
             prev = _as_samples(branch, "branch")
             sign = np.where(prev <= math.pi / 2, 1.0, -1.0)
-        f = self.mapped("ik_zpp", n)
-        alpha, margin = (np.array(o).T for o in f(q.T, sign.T))
+        alpha, margin = self.run("ik_zpp", q, sign)
         bad = np.argwhere(~(margin >= 0))
         if bad.size:
             i, k = bad[0]
@@ -350,10 +393,9 @@ class Model:
         Evaluation (arrays N x ..., SI). Raises InputError naming the first sample
         time where the motion leaves the DK's validity region.
         """
-        n = traj.n
-        out = self.mapped("id", n)(traj.alpha.T, traj.alpha_dot.T, traj.alpha_ddot.T)
+        out = self.run("id", traj.alpha, traj.alpha_dot, traj.alpha_ddot)
         d = dict(zip(_ID_OUT, out, strict=True))
-        margin = np.array(d["margin"]).T
+        margin = d["margin"]
         bad = np.flatnonzero(~(np.min(margin, axis=1) > 0))
         if bad.size:
             i = bad[0]
@@ -365,30 +407,29 @@ class Model:
             )
         return Evaluation(
             traj=traj,
-            pose=np.array(d["pose"]).T,
-            pose_dot=np.array(d["pose_dot"]).T,
-            pose_ddot=np.array(d["pose_ddot"]).T,
-            omega=np.array(d["omega"]).T,
-            omega_dot=np.array(d["omega_dot"]).T,
-            s=np.array(d["s"]).T,
-            s_dot=np.array(d["s_dot"]).T,
-            tau=np.array(d["tau"]).T,
-            tau_P=np.array(d["tau_P"]).T,
-            tau_M=np.array(d["tau_M"]).T,
-            F=np.array(d["F"]).T,
+            pose=d["pose"],
+            pose_dot=d["pose_dot"],
+            pose_ddot=d["pose_ddot"],
+            omega=d["omega"],
+            omega_dot=d["omega_dot"],
+            s=d["s"],
+            s_dot=d["s_dot"],
+            tau=d["tau"],
+            tau_P=d["tau_P"],
+            tau_M=d["tau_M"],
+            F=d["F"],
             H=_mats(d["H"]),
             H_ddot=_mats(d["H_ddot"]),
             R=_mats(d["R"]),
             margin=margin,
-            cond=condition_numbers(np.array(d["A"]).T),
-            extra={"C": np.array(d["C"]).T},
+            cond=condition_numbers(d["A"]),
+            extra={"C": d["C"]},
         )
 
     def torques(self, alpha: np.ndarray, alpha_dot: np.ndarray, alpha_ddot: np.ndarray) -> np.ndarray:
         """Crank torques (N, 3) in N m for (N, 3) angles, rates, accelerations (SI)."""
         a = _as_samples(alpha, "alpha")
-        f = self.mapped("tau_fun", a.shape[0])
-        return np.array(f(a.T, _as_samples(alpha_dot, "alpha_dot").T, _as_samples(alpha_ddot, "alpha_ddot").T)).T
+        return self.run("tau_fun", a, _as_samples(alpha_dot, "alpha_dot"), _as_samples(alpha_ddot, "alpha_ddot"))[0]
 
 
 def _as_samples(x: np.ndarray, name: str) -> np.ndarray:
@@ -402,7 +443,6 @@ def _as_samples(x: np.ndarray, name: str) -> np.ndarray:
     return a
 
 
-def _mats(dm: ca.DM) -> np.ndarray:
-    """(9, N) column-major flattened 3x3 matrices -> (N, 3, 3)."""
-    a = np.array(dm).T
-    return a.reshape(-1, 3, 3).transpose(0, 2, 1)
+def _mats(a: np.ndarray) -> np.ndarray:
+    """(N, 9) 3x3 matrices flattened column-major (CasADi's order) -> (N, 3, 3)."""
+    return np.ascontiguousarray(a.reshape(-1, 3, 3).transpose(0, 2, 1))

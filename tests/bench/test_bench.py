@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 
 from capaman_opt import Model, Robot
-from capaman_opt.bench.model import _states, numpy_tau
+from capaman_opt.bench.model import numpy_tau, random_states
 from capaman_opt.cli import main
 
 
 def test_numpy_twin_matches_the_paper_method() -> None:
     # The twin takes its derivatives by finite differences: agreement is limited to ~1e-8 N m.
-    a, ad, add = _states(500, seed=4)
+    a, ad, add = random_states(500, seed=4)
     ref = Model().torques(a, ad, add)
     assert np.abs(numpy_tau(Robot(), a, ad, add) - ref).max() < 1e-6
 

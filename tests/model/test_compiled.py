@@ -1,0 +1,71 @@
+"""The compiled evaluation path: same numbers as CasADi's VM, built once per machine, VM fallback."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from capaman_opt import Cubic, Model, Payload
+from capaman_opt.bench.model import random_states
+from capaman_opt.model import compiled
+
+
+def test_compiled_agrees_with_the_virtual_machine() -> None:
+    if not compiled.enabled():  # the test machine has a compiler: a missing one is a failure here
+        raise AssertionError("no C compiler: the default path cannot be tested")
+    a, ad, add = random_states(2000, seed=3)
+    for payload in (None, Payload(1.5, (0.01, -0.02, 0.03))):
+        fast, vm = Model(payload=payload), Model(payload=payload, compiled=False)
+        assert fast.compiled and not vm.compiled
+        np.testing.assert_allclose(fast.torques(a, ad, add), vm.torques(a, ad, add), rtol=0, atol=1e-12)
+        law = Cubic(np.radians([[60] * 3, [120] * 3]), [0.0, 0.5])
+        tr = law.sample(np.linspace(0, 0.5, 50_001))  # long enough for the threaded map
+        e1, e2 = fast.evaluate(tr), vm.evaluate(tr)
+        for name in ("tau", "tau_P", "tau_M", "pose", "pose_ddot", "s", "F", "margin", "cond"):
+            np.testing.assert_allclose(getattr(e1, name), getattr(e2, name), rtol=1e-12, atol=1e-12)
+
+
+def _run(code: str, env: dict) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
+
+
+def test_a_second_process_loads_the_library_without_compiling(tmp_path: Path) -> None:
+    env = {**os.environ, "CAPAMAN_OPT_CACHE": str(tmp_path)}
+    code = (
+        "import numpy as np; from capaman_opt import Model; m = Model(); "
+        "print(m.torques(np.full((4, 3), 1.2), np.zeros((4, 3)), np.zeros((4, 3)))[0, 0])"
+    )
+    first = _run(code, env)
+    assert first.returncode == 0, first.stderr
+    libs = sorted(tmp_path.glob("*.so"))
+    assert [p.name.split("_")[0] for p in libs] == ["tau"]
+    stamp = libs[0].stat().st_mtime_ns
+    second = _run(code, env)
+    assert second.returncode == 0 and second.stdout == first.stdout
+    assert sorted(tmp_path.glob("*.so")) == libs and libs[0].stat().st_mtime_ns == stamp
+    assert not list(tmp_path.glob("tmp*"))  # no half-written library left behind
+
+
+def test_without_a_compiler_the_vm_is_used_and_said_once(tmp_path: Path) -> None:
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    env = {**os.environ, "PATH": str(bin_dir), "CAPAMAN_OPT_CACHE": str(tmp_path / "cache")}
+    code = (
+        "import numpy as np; from capaman_opt import Model; m = Model(); print(m.compiled); "
+        "z = np.zeros((3, 3)); m.torques(z + 1.2, z, z); Model().torques(z + 1.2, z, z)"
+    )
+    res = _run(code, env)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.strip() == "False"
+    assert res.stderr.count("no C compiler") == 1  # two models, one warning
+    assert not (tmp_path / "cache").exists()
+
+
+def test_jit_off_by_environment(tmp_path: Path) -> None:
+    env = {**os.environ, "CAPAMAN_OPT_JIT": "0", "CAPAMAN_OPT_CACHE": str(tmp_path)}
+    res = _run("from capaman_opt import Model; print(Model().compiled)", env)
+    assert res.stdout.strip() == "False" and not list(tmp_path.iterdir())
