@@ -23,6 +23,7 @@ from capaman_opt import quake
 from capaman_opt.io.records import Record, read_record
 from capaman_opt.model.model import Evaluation, Model
 from capaman_opt.motion import Trajectory
+from capaman_opt.quake import fit as quake_fit
 from capaman_opt.quake.processing import Similitude, resample
 
 LENGTH_SCALE = 0.25  # the horizontal problem's scale (time scale 0.5)
@@ -81,11 +82,6 @@ def run_search(print_line: Callable[[str], None], model: Model, rate_hz: float =
 
 def run_fit(print_line: Callable[[str], None], model: Model, window_s: float = 10.0) -> None:
     """``quake fit`` on a record window where the full reproduction is not feasible (time scale 0.2)."""
-    try:
-        from capaman_opt.quake import fit as quake_fit
-    except ModuleNotFoundError:
-        print_line("quake fit: not available in this build (capaman_opt.quake_fit missing)")
-        return
     rec = _record(100.0, window_s)
     limits = quake.DEFAULT_LIMITS
     motion = quake.prepare([rec], ["x"])

@@ -29,9 +29,10 @@ from matplotlib.ticker import ScalarFormatter  # noqa: E402
 
 from capaman_opt.limits import DEG, LimitCheck, Limits  # noqa: E402
 from capaman_opt.model.model import Evaluation  # noqa: E402
-from capaman_opt.quake._core import QuakeCheck, Violation  # noqa: E402
-from capaman_opt.quake.processing import response_spectrum  # noqa: E402
+from capaman_opt.quake.feasibility import QuakeCheck  # noqa: E402
+from capaman_opt.quake.spectra import response_spectrum  # noqa: E402
 from capaman_opt.quake.target import AXES, PlatformTarget  # noqa: E402
+from capaman_opt.quake.verdict import Violation  # noqa: E402
 
 COLORS = ("tab:blue", "tab:orange", "tab:green")
 STYLES = ("-", "--", ":")  # so that equal cranks (a vertical motion) stay visible

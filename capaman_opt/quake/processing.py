@@ -26,20 +26,22 @@ from __future__ import annotations
 
 import copy
 import math
-import numbers
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, fields
 from fractions import Fraction
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 from scipy import signal
 from scipy.integrate import cumulative_trapezoid
 from scipy.interpolate import CubicSpline
 
 from capaman_opt.errors import InputError, suggest
+from capaman_opt.quake.series import FloatArray, as_series, check_dt, is_int, is_real, nyquist
 
-FloatArray = NDArray[np.float64]
+# The spectra live in ``quake.spectra``; their names stay importable from here.
+from capaman_opt.quake.spectra import compare_displacement, fidelity, response_spectrum  # noqa: F401
 
 #: Highest polynomial order accepted for baseline fits. Higher orders on normalised
 #: time are still well conditioned, but they start to fit signal instead of drift.
@@ -53,60 +55,20 @@ PAD_CAP_DURATIONS = 4.0
 MAX_POLY_FACTOR = 1000
 
 
-# --------------------------------------------------------------------------- helpers
-
-
-def _is_real(x: Any) -> bool:
-    return isinstance(x, numbers.Real) and not isinstance(x, bool)
-
-
-def _is_int(x: Any) -> bool:
-    return isinstance(x, numbers.Integral) and not isinstance(x, bool)
-
-
-def _check_dt(dt: Any, name: str = "dt") -> float:
-    if not _is_real(dt) or not math.isfinite(dt) or dt <= 0:
-        raise InputError(f"{name}: sample step must be a finite number > 0 s, got {dt!r}")
-    return float(dt)
-
-
-def _as_series(x: ArrayLike, name: str, min_len: int = 2) -> FloatArray:
-    """Return ``x`` as a finite 1-D float array (a copy), or raise InputError."""
-    try:
-        arr = np.array(x, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"{name}: expected a 1-D array of numbers ({exc})") from None
-    if arr.ndim != 1:
-        raise InputError(f"{name}: expected a 1-D array, got shape {arr.shape}")
-    if arr.size < min_len:
-        raise InputError(f"{name}: needs at least {min_len} samples, got {arr.size}")
-    bad = np.flatnonzero(~np.isfinite(arr))
-    if bad.size:
-        raise InputError(
-            f"{name}: sample {bad[0]} is {arr[bad[0]]!r}; all samples must be finite ({bad.size} bad sample(s))"
-        )
-    return arr
-
-
-def _nyquist(dt: float) -> float:
-    return 0.5 / dt
-
-
-def _rms(x: FloatArray) -> float:
-    return float(np.sqrt(np.mean(np.square(x))))
-
-
-def _pearson(x: FloatArray, y: FloatArray) -> float:
-    """Pearson correlation; NaN when either history is constant (undefined)."""
-    xc = x - x.mean()
-    yc = y - y.mean()
-    den = math.sqrt(float(np.dot(xc, xc)) * float(np.dot(yc, yc)))
-    if den == 0.0:
-        return float("nan")
-    return float(np.dot(xc, yc) / den)
-
-
 # --------------------------------------------------------------------------- settings
+class SettingError(InputError):
+    """A bad ``[processing]`` setting: the table and key are fields; until the io layer
+    places it in a file it reads ``processing.key: message``."""
+
+    def __str__(self) -> str:
+        if self.file is None and self.table and self.key:
+            return f"{self.table}.{self.key}: {self.message}"
+        return super().__str__()
+
+
+def _bad(key: str, message: str) -> SettingError:
+    return SettingError(message, table="processing", key=key)
+
 
 
 @dataclass(frozen=True)
@@ -172,13 +134,11 @@ class ProcessingSettings:
         :meth:`validate` with ``dt``).
         """
         if not isinstance(data, dict):
-            raise InputError(f"processing: expected a mapping, got {type(data).__name__}")
+            raise SettingError(f"expected a mapping, got {type(data).__name__}", table="processing")
         names = [f.name for f in fields(cls)]
         for key in data:
             if key not in names:
-                raise InputError(
-                    f"processing.{key}: unknown setting{suggest(str(key), names)}; allowed: {', '.join(names)}"
-                )
+                raise _bad(str(key), f"unknown setting{suggest(str(key), names)}; allowed: {', '.join(names)}")
         kwargs = dict(data)
         bp = kwargs.get("bandpass_hz")
         if isinstance(bp, list):
@@ -207,60 +167,59 @@ class ProcessingSettings:
             Record length in samples; when given, the polynomial orders are checked
             against it.
         """
-        p = "processing"
         if not isinstance(self.demean, bool | np.bool_):
-            raise InputError(f"{p}.demean: must be true or false, got {self.demean!r}")
+            raise _bad("demean", f"must be true or false, got {self.demean!r}")
         for name, lo in (("baseline_order", 0), ("displacement_baseline_order", 2)):
             order = getattr(self, name)
             if order is None:
                 continue
-            if not _is_int(order) or not lo <= order <= MAX_POLY_ORDER:
-                raise InputError(f"{p}.{name}: must be an integer {lo}..{MAX_POLY_ORDER} or null (off), got {order!r}")
+            if not is_int(order) or not lo <= order <= MAX_POLY_ORDER:
+                raise _bad(name, f"must be an integer {lo}..{MAX_POLY_ORDER} or null (off), got {order!r}")
             if npts is not None and npts <= order + 1:
-                raise InputError(
-                    f"{p}.{name}: order {order} needs more than {order + 1} samples, the record has {npts}"
-                )
+                raise _bad(name, f"order {order} needs more than {order + 1} samples, the record has {npts}")
         tf = self.taper_fraction
-        if not _is_real(tf) or not math.isfinite(tf) or not 0.0 <= tf <= 0.5:
-            raise InputError(
-                f"{p}.taper_fraction: must be a number 0..0.5 (fraction of the record "
-                f"tapered on each end; 0 = off), got {tf!r}"
+        if not is_real(tf) or not math.isfinite(tf) or not 0.0 <= tf <= 0.5:
+            raise _bad(
+                "taper_fraction",
+                f"must be a number 0..0.5 (fraction of the record tapered on each end; 0 = off), got {tf!r}",
             )
         fo = self.filter_order
-        if not _is_int(fo) or not 1 <= fo <= MAX_FILTER_ORDER:
-            raise InputError(f"{p}.filter_order: must be an integer 1..{MAX_FILTER_ORDER}, got {fo!r}")
-        if self.pad_s is not None and (not _is_real(self.pad_s) or not math.isfinite(self.pad_s) or self.pad_s < 0):
-            raise InputError(f"{p}.pad_s: must be a number >= 0 s or null (automatic), got {self.pad_s!r}")
+        if not is_int(fo) or not 1 <= fo <= MAX_FILTER_ORDER:
+            raise _bad("filter_order", f"must be an integer 1..{MAX_FILTER_ORDER}, got {fo!r}")
+        if self.pad_s is not None and (not is_real(self.pad_s) or not math.isfinite(self.pad_s) or self.pad_s < 0):
+            raise _bad("pad_s", f"must be a number >= 0 s or null (automatic), got {self.pad_s!r}")
         if self.bandpass_hz is not None:
-            _check_corners(self.bandpass_hz, dt, f"{p}.bandpass_hz")
+            _check_corners(self.bandpass_hz, dt, lambda m: _bad("bandpass_hz", m))
 
 
-def _check_corners(corners: Any, dt: float | None, where: str) -> tuple[float | None, ...]:
-    """Validate ``(low, high)`` corners in Hz; return them as floats/None."""
+def _check_corners(
+    corners: Any, dt: float | None, error: Callable[[str], InputError]
+) -> tuple[float | None, ...]:
+    """Validate ``(low, high)`` corners in Hz; return them as floats/None (``error(message)``: the error to raise)."""
     if not isinstance(corners, tuple | list) or len(corners) != 2:
-        raise InputError(f"{where}: must be [low, high] in Hz (either may be null) or null (off), got {corners!r}")
+        raise error(f"must be [low, high] in Hz (either may be null) or null (off), got {corners!r}")
     out: list[float | None] = []
     for label, c in zip(("low", "high"), corners, strict=True):
         if c is None:
             out.append(None)
             continue
-        if not _is_real(c) or not math.isfinite(c) or c <= 0:
-            raise InputError(f"{where}: {label} corner must be a number > 0 Hz, got {c!r}")
+        if not is_real(c) or not math.isfinite(c) or c <= 0:
+            raise error(f"{label} corner must be a number > 0 Hz, got {c!r}")
         out.append(float(c))
     low, high = out
     if low is None and high is None:
-        raise InputError(
-            f"{where}: low and high corners are both null; give at least one, or set "
-            f"the whole field to null to switch filtering off"
+        raise error(
+            "low and high corners are both null; give at least one, or set "
+            "the whole field to null to switch filtering off"
         )
     if low is not None and high is not None and low >= high:
-        raise InputError(f"{where}: low corner {low:g} Hz must be below high corner {high:g} Hz")
+        raise error(f"low corner {low:g} Hz must be below high corner {high:g} Hz")
     if dt is not None:
-        nyq = _nyquist(dt)
+        nyq = nyquist(dt)
         for label, c in (("high", high), ("low", low)):
             if c is not None and c >= nyq:
-                raise InputError(
-                    f"{where}: {label} corner {c:g} Hz must be below the record's Nyquist "
+                raise error(
+                    f"{label} corner {c:g} Hz must be below the record's Nyquist "
                     f"frequency {nyq:g} Hz (dt = {dt:g} s)"
                 )
     return low, high
@@ -282,7 +241,7 @@ def demean(a: ArrayLike) -> FloatArray:
     ndarray, shape (n,)
         ``a - mean(a)``, same unit.
     """
-    x = _as_series(a, "a", min_len=1)
+    x = as_series(a, "a", min_len=1)
     return x - x.mean()
 
 
@@ -307,9 +266,9 @@ def baseline_correct(a: ArrayLike, dt: float, order: int) -> FloatArray:
     ndarray, shape (n,)
         The residual ``a - p(t)``.
     """
-    x = _as_series(a, "a", min_len=1)
-    dt = _check_dt(dt)
-    if not _is_int(order) or not 0 <= order <= MAX_POLY_ORDER:
+    x = as_series(a, "a", min_len=1)
+    dt = check_dt(dt)
+    if not is_int(order) or not 0 <= order <= MAX_POLY_ORDER:
         raise InputError(f"order: must be an integer 0..{MAX_POLY_ORDER}, got {order!r}")
     if order == 0:
         return x - x.mean()
@@ -336,8 +295,8 @@ def cosine_taper(a: ArrayLike, fraction: float) -> FloatArray:
     ndarray, shape (n,)
         Tapered history; first and last samples are 0 when ``fraction > 0``.
     """
-    x = _as_series(a, "a", min_len=1)
-    if not _is_real(fraction) or not math.isfinite(fraction) or not 0 <= fraction <= 0.5:
+    x = as_series(a, "a", min_len=1)
+    if not is_real(fraction) or not math.isfinite(fraction) or not 0 <= fraction <= 0.5:
         raise InputError(f"fraction: must be a number 0..0.5, got {fraction!r}")
     if fraction == 0:
         return x
@@ -402,14 +361,14 @@ def bandpass(
     ndarray, shape (n,)
         Filtered history.
     """
-    x = _as_series(a, "a")
-    dt = _check_dt(dt)
-    low, high = _check_corners((low_hz, high_hz), dt, "bandpass")
-    if not _is_int(order) or not 1 <= order <= MAX_FILTER_ORDER:
+    x = as_series(a, "a")
+    dt = check_dt(dt)
+    low, high = _check_corners((low_hz, high_hz), dt, lambda m: InputError(m, key="bandpass"))
+    if not is_int(order) or not 1 <= order <= MAX_FILTER_ORDER:
         raise InputError(f"order: must be an integer 1..{MAX_FILTER_ORDER}, got {order!r}")
     if pad_s is None:
         pad_s = default_pad_s(dt, x.size, low, high, order)
-    elif not _is_real(pad_s) or not math.isfinite(pad_s) or pad_s < 0:
+    elif not is_real(pad_s) or not math.isfinite(pad_s) or pad_s < 0:
         raise InputError(f"pad_s: must be a number >= 0 s or None, got {pad_s!r}")
     fs = 1.0 / dt
     sections = []
@@ -449,10 +408,10 @@ def integrate(a: ArrayLike, dt: float, v0: float = 0.0, d0: float = 0.0) -> tupl
     disp : ndarray, shape (n,)
         Displacement in m, ``disp[0] == d0``.
     """
-    x = _as_series(a, "a", min_len=1)
-    dt = _check_dt(dt)
+    x = as_series(a, "a", min_len=1)
+    dt = check_dt(dt)
     for name, val in (("v0", v0), ("d0", d0)):
-        if not _is_real(val) or not math.isfinite(val):
+        if not is_real(val) or not math.isfinite(val):
             raise InputError(f"{name}: must be a finite number, got {val!r}")
     vel = v0 + cumulative_trapezoid(x, dx=dt, initial=0.0)
     disp = d0 + cumulative_trapezoid(vel, dx=dt, initial=0.0)
@@ -534,8 +493,8 @@ def process(accel: ArrayLike, dt: float, settings: ProcessingSettings | None = N
         Arrays of length n in record time; ``vel[0] == disp[0] == 0``.
     """
     settings = ProcessingSettings() if settings is None else settings
-    a = _as_series(accel, "accel", min_len=4)
-    dt = _check_dt(dt)
+    a = as_series(accel, "accel", min_len=4)
+    dt = check_dt(dt)
     settings.validate(dt=dt, npts=a.size)
 
     if settings.demean:
@@ -614,11 +573,11 @@ def resample(
     x_new : ndarray, shape (m,)
         Resampled values.
     """
-    tt = _as_series(t, "t")
-    xx = _as_series(x, "x")
+    tt = as_series(t, "t")
+    xx = as_series(x, "x")
     if tt.size != xx.size:
         raise InputError(f"x: has {xx.size} samples but t has {tt.size}")
-    if not _is_real(rate_hz) or not math.isfinite(rate_hz) or rate_hz <= 0:
+    if not is_real(rate_hz) or not math.isfinite(rate_hz) or rate_hz <= 0:
         raise InputError(f"rate_hz: must be a finite number > 0 Hz, got {rate_hz!r}")
     if method not in ("auto", "poly", "spline"):
         raise InputError(
@@ -631,7 +590,7 @@ def resample(
         raise InputError("t: sample times must be increasing and uniformly spaced")
     t0 = float(tt[0])
     stop = float(tt[-1]) if t_end is None else t_end
-    if not _is_real(stop) or not math.isfinite(stop) or stop <= t0:
+    if not is_real(stop) or not math.isfinite(stop) or stop <= t0:
         raise InputError(f"t_end: must be a number above t[0] = {t0:g} s, got {t_end!r}")
     if stop > tt[-1] + 1e-9 * dt_in:
         raise InputError(f"t_end: {stop:g} s is past the last sample at {tt[-1]:g} s; resample does not extrapolate")
@@ -691,7 +650,7 @@ class Similitude:
             v = getattr(self, name)
             if v is None and name != "length_scale":
                 continue
-            if not _is_real(v) or not math.isfinite(v) or v <= 0:
+            if not is_real(v) or not math.isfinite(v) or v <= 0:
                 raise InputError(f"similitude.{name}: must be a finite number > 0, got {v!r}")
         if self.amplitude_scale is not None and self.length_scale != 1.0:
             raise InputError(
@@ -758,187 +717,3 @@ def scale(ground: Ground, sim: Similitude) -> Ground:
         settings=settings,
     )
 
-
-# --------------------------------------------------------------------------- spectra
-
-
-def _check_damping(damping: Any) -> float:
-    if not _is_real(damping) or not math.isfinite(damping) or not 0 <= damping < 1:
-        raise InputError(f"damping: must be a ratio 0 <= damping < 1, got {damping!r}")
-    return float(damping)
-
-
-def response_spectrum(accel: ArrayLike, dt: float, periods: ArrayLike, damping: float = 0.05) -> FloatArray:
-    """Pseudo-spectral acceleration Sa(T) = w^2 max|u| of a linear SDOF oscillator.
-
-    Solves ``u'' + 2 z w u' + w^2 u = -a(t)`` from rest with the exact recurrence for
-    an input linear between samples (Nigam & Jennings 1969):
-    ``x[k+1] = Phi x[k] + B [a[k], a[k+1]]``, ``x = (u, u')``. For each period the
-    recurrence is a second-order IIR filter, run with ``scipy.signal.lfilter`` (loop
-    over periods only). The peak is taken at the samples, so for periods below about
-    10 dt it can be slightly low.
-
-    Parameters
-    ----------
-    accel : array_like, shape (n,)
-        Ground acceleration in m/s^2.
-    dt : float
-        Sample step in s.
-    periods : array_like, shape (p,)
-        Oscillator periods in s, >= 0; a period of 0 returns the PGA (rigid oscillator).
-    damping : float
-        Damping ratio z, 0 <= z < 1. Default 0.05.
-
-    Returns
-    -------
-    ndarray, shape (p,)
-        Sa in m/s^2.
-    """
-    a = _as_series(accel, "accel")
-    dt = _check_dt(dt)
-    z = _check_damping(damping)
-    per = np.atleast_1d(np.asarray(periods, dtype=float))
-    if per.ndim != 1 or per.size == 0 or not np.all(np.isfinite(per)) or np.any(per < 0):
-        raise InputError("periods: must be a non-empty 1-D array of finite periods >= 0 s")
-    out = np.empty(per.size)
-    rigid = per == 0
-    out[rigid] = np.max(np.abs(a))
-    if np.all(rigid):
-        return out
-
-    w = 2.0 * np.pi / per[~rigid]
-    wd = w * math.sqrt(1.0 - z * z)
-    ex = np.exp(-z * w * dt)
-    c = np.cos(wd * dt)
-    s = np.sin(wd * dt)
-    r = z / math.sqrt(1.0 - z * z)
-    # Free response over one step, Phi = expm(F dt), F = [[0, 1], [-w^2, -2 z w]].
-    p11 = ex * (c + r * s)
-    p12 = ex * s / wd
-    p21 = -ex * w * s / math.sqrt(1.0 - z * z)
-    p22 = ex * (c - r * s)
-    # Forced part. For a(t) = a_k + q (t - t_k), the particular solution is
-    # u_p = -a(t)/w^2 + 2 z q / w^3, v_p = -q / w^2; so x[k+1] = Phi (x[k] - xp(t_k))
-    # + xp(t_k+1), i.e. B = Q - Phi P with xp(t_k) = P [a_k, a_k+1], xp(t_k+1) = Q [...].
-    w2 = w * w
-    g = 2.0 * z / (w2 * w * dt)
-    h = 1.0 / (w2 * dt)
-    P = np.array([[-1.0 / w2 - g, g], [h, -h]])  # shape (2, 2, p)
-    Q = np.array([[-g, g - 1.0 / w2], [h, -h]])
-    Phi = np.array([[p11, p12], [p21, p22]])
-    B = Q - np.einsum("ijp,jkp->ikp", Phi, P)
-
-    a_prev, a_next = a[:-1], a[1:]
-    for i, idx in enumerate(np.flatnonzero(~rigid)):
-        # e[k] = B [a[k-1], a[k]] drives x[k] = Phi x[k-1] + e[k]; x[0] = 0 (at rest).
-        e1 = np.concatenate([[0.0], B[0, 0, i] * a_prev + B[0, 1, i] * a_next])
-        e2 = np.concatenate([[0.0], B[1, 0, i] * a_prev + B[1, 1, i] * a_next])
-        # u = [(1 - p22 z^-1) e1 + p12 z^-1 e2] / det(I - Phi z^-1)
-        num = e1.copy()
-        num[1:] += -p22[i] * e1[:-1] + p12[i] * e2[:-1]
-        den = [1.0, -(p11[i] + p22[i]), p11[i] * p22[i] - p12[i] * p21[i]]
-        u = signal.lfilter([1.0], den, num)
-        out[idx] = w2[i] * np.max(np.abs(u))
-    return out
-
-
-def _default_periods(dt: float, n: int) -> FloatArray:
-    """30 log-spaced periods from max(0.05 s, 10 dt) to min(4 s, duration / 4)."""
-    lo = max(0.05, 10.0 * dt)
-    hi = min(4.0, n * dt / 4.0)
-    if hi <= lo:
-        return np.array([lo])
-    return np.geomspace(lo, hi, 30)
-
-
-def fidelity(
-    target_accel: ArrayLike,
-    achieved_accel: ArrayLike,
-    dt: float,
-    periods: ArrayLike | None = None,
-    damping: float = 0.05,
-) -> dict[str, Any]:
-    """Shake-table fidelity measures of an achieved acceleration against its target.
-
-    Parameters
-    ----------
-    target_accel, achieved_accel : array_like, shape (n,)
-        Acceleration histories in m/s^2 on the same grid.
-    dt : float
-        Sample step in s.
-    periods : array_like, optional
-        Periods (s) of the spectrum comparison; default 30 log-spaced periods from
-        max(0.05 s, 10 dt) to min(4 s, duration / 4).
-    damping : float
-        Damping ratio of the spectra. Default 0.05.
-
-    Returns
-    -------
-    dict
-        ``pga_ratio`` (max|achieved| / max|target|), ``rms_error`` (RMS of the
-        difference, m/s^2), ``rms_error_rel`` (divided by the RMS of the target),
-        ``correlation`` (Pearson; NaN if a history is constant) and
-        ``spectrum_ratio``: ``{"periods_s", "target_Sa", "achieved_Sa" (m/s^2),
-        "ratio_mean", "ratio_min", "ratio_max", "damping"}`` of achieved / target Sa.
-    """
-    tgt = _as_series(target_accel, "target_accel")
-    ach = _as_series(achieved_accel, "achieved_accel")
-    if tgt.size != ach.size:
-        raise InputError(f"achieved_accel: has {ach.size} samples but target_accel has {tgt.size}")
-    dt = _check_dt(dt)
-    pga_t = float(np.max(np.abs(tgt)))
-    if pga_t == 0.0:
-        raise InputError("target_accel: is zero everywhere; relative measures are undefined")
-    per = _default_periods(dt, tgt.size) if periods is None else np.asarray(periods, float)
-    sa_t = response_spectrum(tgt, dt, per, damping)
-    sa_a = response_spectrum(ach, dt, per, damping)
-    ratio = sa_a / sa_t
-    diff_rms = _rms(ach - tgt)
-    return {
-        "pga_ratio": float(np.max(np.abs(ach))) / pga_t,
-        "rms_error": diff_rms,
-        "rms_error_rel": diff_rms / _rms(tgt),
-        "correlation": _pearson(tgt, ach),
-        "spectrum_ratio": {
-            "periods_s": np.atleast_1d(per).tolist(),
-            "target_Sa": sa_t.tolist(),
-            "achieved_Sa": sa_a.tolist(),
-            "ratio_mean": float(np.mean(ratio)),
-            "ratio_min": float(np.min(ratio)),
-            "ratio_max": float(np.max(ratio)),
-            "damping": float(damping),
-        },
-    }
-
-
-def compare_displacement(d1: ArrayLike, d2: ArrayLike) -> dict[str, float]:
-    """Compare two displacement histories on the same grid (e.g. ours vs PEER's).
-
-    Parameters
-    ----------
-    d1, d2 : array_like, shape (n,)
-        Displacements in the same unit (d2 is the reference).
-
-    Returns
-    -------
-    dict
-        ``peak_1``, ``peak_2`` (max absolute values), ``peak_ratio`` (peak_1 / peak_2),
-        ``rms_diff`` (RMS of d1 - d2, same unit), ``rms_diff_rel`` (divided by the RMS
-        of d2) and ``correlation`` (Pearson; NaN if a history is constant).
-    """
-    x = _as_series(d1, "d1")
-    y = _as_series(d2, "d2")
-    if x.size != y.size:
-        raise InputError(f"d2: has {y.size} samples but d1 has {x.size}")
-    p1 = float(np.max(np.abs(x)))
-    p2 = float(np.max(np.abs(y)))
-    rms2 = _rms(y)
-    diff = _rms(x - y)
-    return {
-        "peak_1": p1,
-        "peak_2": p2,
-        "peak_ratio": p1 / p2 if p2 > 0 else float("nan"),
-        "rms_diff": diff,
-        "rms_diff_rel": diff / rms2 if rms2 > 0 else float("nan"),
-        "correlation": _pearson(x, y),
-    }

@@ -17,6 +17,7 @@ from scipy.interpolate import CubicSpline
 
 from capaman_opt.errors import InputError
 from capaman_opt.io.problem_file import Section, Source
+from capaman_opt.io.quake_problem import fit_settings
 from capaman_opt.limits import Limits, check, violations
 from capaman_opt.model import Model
 from capaman_opt.motion import Trajectory
@@ -247,10 +248,10 @@ def test_windowed_solution_matches_single_window_and_is_continuous(model: Model)
 
     # (5) one NLP for the three windows, and none for a later fit of the same window shape.
     assert win.stats["nlp_builds"] <= 1
-    builds = quake_fit.NLP_BUILDS
+    builds = quake_fit.build_counts()["nlp"]
     again = fit(sine_target(model, "x", 5.0), model, lim, settings=FitSettings(window_s=3.0, overlap_s=1.0))
     assert again.stats["n_windows"] == 2 and again.stats["nlp_builds"] == 0
-    assert quake_fit.NLP_BUILDS == builds
+    assert quake_fit.build_counts()["nlp"] == builds
 
 
 # ---------------------------------------------------------------- (4) impossible requests
@@ -292,14 +293,14 @@ def section(data: dict) -> Section:
 
 
 def test_settings_from_section_and_back() -> None:
-    st = FitSettings.from_section(
+    st = fit_settings(
         section({"window_s": 6.0, "overlap_s": 2.0, "drift_bound_m": False, "periods_s": [0.1, 3.0], "jit": False})
     )
     assert st.window_s == 6.0 and st.overlap_s == 2.0 and st.drift_bound_m is None and not st.jit
     assert st.periods_s == (0.1, 3.0)
     d = st.to_dict()
     assert FitSettings(**{**d, "periods_s": tuple(d["periods_s"])}) == st
-    assert FitSettings.from_section(section({})) == FitSettings()
+    assert fit_settings(section({})) == FitSettings()
 
 
 @pytest.mark.parametrize(
@@ -315,4 +316,20 @@ def test_settings_from_section_and_back() -> None:
 )
 def test_settings_errors_name_the_key(data: dict, key: str) -> None:
     with pytest.raises(InputError, match=key):
-        FitSettings.from_section(section(data))
+        fit_settings(section(data))
+
+
+# ---------------------------------------------------------------- the node motion is a Motion
+def test_node_motion_is_a_motion_with_its_jerk() -> None:
+    from capaman_opt.motion import Motion
+    from capaman_opt.quake.fit import NodeMotion
+
+    t = np.linspace(0.0, 1.0, 11)
+    jerk = np.tile([[1.0, -2.0, 0.5]], (10, 1))
+    nodes = {"t": t, "alpha": np.zeros((11, 3)), "alpha_dot": np.zeros((11, 3)), "alpha_ddot": np.zeros((11, 3)),
+             "jerk": jerk}  # fmt: skip
+    m = NodeMotion.from_nodes(nodes, 1.0)
+    assert isinstance(m, Motion) and m.t_start == 0.0 and m.duration == 1.0
+    tr = m.sample(np.array([0.05, 0.55]))
+    assert np.allclose(tr.alpha_dddot, jerk[:2])
+    assert np.allclose(tr.alpha[0], jerk[0] * 0.05**3 / 6)

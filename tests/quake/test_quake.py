@@ -18,12 +18,12 @@ import pytest
 from testdata import ROOT
 
 from capaman_opt import Model, Trajectory
+from capaman_opt import quake as q
 from capaman_opt.cli import main
 from capaman_opt.errors import InputError
 from capaman_opt.io.records import read_record
 from capaman_opt.limits import Limits
 from capaman_opt.limits import check as check_limits
-from capaman_opt.quake import _core as q
 from capaman_opt.quake.processing import Similitude
 
 B, H = 0.080, 0.116  # crank and rod lengths of the preset (MODEL.md section 2)

@@ -1,0 +1,259 @@
+"""The quake check: IK of every sample of a platform target, crank rates, inverse dynamics, every limit.
+
+:func:`check` runs the IK of every sample (warm-started, vectorised ``Model.inverse``
+calls on chunks of 256 samples, each chunk starting from the last converged
+solution), crank rates from the exact IK Jacobian (alpha_dot = J^-1 v,
+alpha_ddot = J^-1 (a - Jdot alpha_dot), one CasADi Function built once per model),
+inverse dynamics (``Model.evaluate``), every limit (``limits.check``) plus the IK's
+own limits ("ik", "ik_cond"), the parasitic rotation, and verdict sentences with the
+contiguous violation intervals in table and record time (``verdict``).
+"""
+
+from __future__ import annotations
+
+import weakref
+from collections import OrderedDict
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from capaman_opt.errors import InputError
+from capaman_opt.limits import LimitCheck, Limits, evaluation_margins, sample_margins, worst
+from capaman_opt.model.kinematics import direct_kinematics
+from capaman_opt.model.model import Evaluation, IKResult, Model
+from capaman_opt.motion import Trajectory
+from capaman_opt.quake.defaults import IK_CHUNK, IK_COND_MAX, IK_RESIDUAL_MAX, IK_TOL, MAX_IK_FAILURES
+from capaman_opt.quake.home import wrap
+from capaman_opt.quake.report import parasitic
+from capaman_opt.quake.target import PlatformTarget
+from capaman_opt.quake.verdict import Violation, exceeded, fmt_t, violation
+
+
+class _Rates:
+    """(alpha, v, a) -> (alpha_dot, alpha_ddot) by the exact IK Jacobian for one model, mapped per size."""
+
+    MAPS = 8  # mapped sizes kept (a check and its export-rate twin, the scale searches' grids)
+
+    def __init__(self, model: Model) -> None:
+        alpha, v, a, u = (ca.SX.sym(s, 3) for s in ("alpha", "v", "a", "u"))
+        p = direct_kinematics(model.robot, alpha)["pose"][:3]
+        jac = ca.jacobian(p, alpha)
+        ad = ca.solve(jac, v)
+        # Jdot u = d/dt(J u) at fixed u: jtimes of J u along u (AD, not by hand).
+        bias = ca.jtimes(ca.mtimes(jac, u), alpha, u)
+        add = ca.solve(jac, a - ca.substitute(bias, u, ad))
+        self.f = ca.Function("ik_rates", [alpha, v, a], [ad, add], ["alpha", "v", "a"], ["alpha_dot", "alpha_ddot"])
+        self.maps: OrderedDict[int, ca.Function] = OrderedDict()
+
+    def mapped(self, n: int) -> ca.Function:
+        if n in self.maps:
+            self.maps.move_to_end(n)
+        else:
+            self.maps[n] = self.f.map(n, "serial")
+            if len(self.maps) > self.MAPS:
+                self.maps.popitem(last=False)
+        return self.maps[n]
+
+
+_RATES: weakref.WeakKeyDictionary[Model, _Rates] = weakref.WeakKeyDictionary()
+
+
+def _rates(model: Model, n: int) -> ca.Function:
+    """The mapped rates Function of ``model`` for ``n`` samples (built once per model)."""
+    r = _RATES.get(model)
+    if r is None:
+        r = _RATES[model] = _Rates(model)
+    return r.mapped(n)
+
+
+@dataclass
+class QuakeCheck:
+    """Result of :func:`check`.
+
+    Attributes
+    ----------
+    target : the target checked.
+    limits : the limits used.
+    ik : IK result on every sample.
+    alpha, alpha_dot, alpha_ddot : (N, 3) crank motion on every sample (NaN where the IK failed).
+    valid : (N,) samples where the IK converged and the pose is real (evaluated).
+    evaluation : model evaluation of the valid samples (None if there are none).
+    checks : every limit (LimitCheck) on the valid samples, plus "ik" and "ik_cond".
+    violations : the violated ones, worst first, with intervals and sentences.
+    parasitic : per rotation angle (theta, phi, psi) its deviation from home: peak, RMS (deg).
+    ik_cond_max : the IK conditioning bound used.
+    attempted : (N,) samples the IK was run on (False after too many IK failures).
+    """
+
+    target: PlatformTarget
+    limits: Limits
+    ik: IKResult
+    alpha: np.ndarray
+    alpha_dot: np.ndarray
+    alpha_ddot: np.ndarray
+    valid: np.ndarray
+    evaluation: Evaluation | None
+    checks: list[LimitCheck]
+    violations: list[Violation]
+    parasitic: dict[str, dict[str, float]]
+    ik_cond_max: float = IK_COND_MAX
+    attempted: np.ndarray | None = None
+
+    @property
+    def feasible(self) -> bool:
+        """Every limit respected on every sample and the IK converged everywhere."""
+        return not self.violations
+
+    @property
+    def verdict(self) -> list[str]:
+        """One sentence per violated limit, worst first (empty when feasible)."""
+        return [v.sentence for v in self.violations]
+
+    def trajectory(self) -> Trajectory:
+        """The crank motion on every sample (only when the IK converged everywhere)."""
+        if not self.valid.all():
+            raise InputError("the IK did not converge on every sample; no crank table for this target")
+        return Trajectory(self.target.t, self.alpha, self.alpha_dot, self.alpha_ddot)
+
+
+def _chunked_ik(
+    model: Model, pos: np.ndarray, alpha0: np.ndarray, max_failures: int | None
+) -> tuple[IKResult, np.ndarray]:
+    """``Model.inverse`` over the samples in chunks of IK_CHUNK, warm-started across chunks.
+
+    Each chunk starts from the last converged solution (so an excursion out of the
+    workspace does not poison the rest). A Newton solve that cannot converge costs
+    its full iteration budget, so after more than ``max_failures`` failed samples
+    the rest is not attempted (``attempted`` False there).
+    """
+    n = pos.shape[0]
+    alpha = np.full((n, 3), np.nan)
+    res = np.full(n, np.inf)
+    cond = np.full(n, np.inf)
+    conv = np.zeros(n, bool)
+    attempted = np.zeros(n, bool)
+    a0 = np.asarray(alpha0, float)
+    failures = 0
+    for i0 in range(0, n, IK_CHUNK):
+        i1 = min(n, i0 + IK_CHUNK)
+        chunk = pos[i0:i1]
+        if chunk.shape[0] < IK_CHUNK and n > IK_CHUNK:
+            # pad with the last target (converges at once) so one mapped Function serves every chunk
+            chunk = np.vstack([chunk, np.repeat(chunk[-1:], IK_CHUNK - chunk.shape[0], axis=0)])
+        r = model.inverse(chunk, ("x", "y", "z"), alpha0=a0, tol=IK_TOL)
+        m = i1 - i0
+        alpha[i0:i1], res[i0:i1], cond[i0:i1], conv[i0:i1] = r.alpha[:m], r.residual[:m], r.cond[:m], r.converged[:m]
+        attempted[i0:i1] = True
+        good = np.flatnonzero(r.converged[:m])
+        if good.size:
+            a0 = r.alpha[good[-1]]
+        failures += m - good.size
+        if max_failures is not None and failures > max_failures:
+            break
+    return IKResult(alpha, res, cond, conv), attempted
+
+
+
+
+def check(
+    target: PlatformTarget,
+    model: Model,
+    limits: Limits,
+    *,
+    ik_cond_max: float = IK_COND_MAX,
+    max_failures: int | None = MAX_IK_FAILURES,
+) -> QuakeCheck:
+    """IK + inverse dynamics + every limit on every sample of a platform target.
+
+    Parameters
+    ----------
+    target : the platform motion (table time).
+    model : the model (Functions built once and reused).
+    limits : bounds to check (SI).
+    ik_cond_max : bound on the IK Jacobian's condition number.
+    max_failures : stop the IK after this many samples where it fails (None: never);
+        the samples after that are reported as not checked (``attempted``).
+
+    Returns
+    -------
+    QuakeCheck; ``feasible`` is False if any limit is exceeded (beyond 0.1 %) or
+    the IK fails anywhere ("ik": no pose reaches the target; "ik_cond": too close
+    to the alpha = 90 deg singularity).
+    """
+    ik, attempted = _chunked_ik(model, target.positions(), target.home_alpha, max_failures)
+    # Newton may land on the same pose with a crank turned by whole turns (the DK is
+    # 2 pi periodic); report the angle nearest home, the one the crank can have.
+    wrapped = wrap(ik.alpha, target.home_alpha)
+    ik = IKResult(wrapped, ik.residual, ik.cond, ik.converged)
+    alpha = np.where(ik.converged[:, None], wrapped, np.nan)
+    ad, add, valid = _crank_rates(target, model, alpha, ik.converged)
+    idx = np.flatnonzero(valid)
+    ev = None
+    checks: list[LimitCheck] = []
+    viols: list[Violation] = []
+    if idx.size:
+        ev = model.evaluate(Trajectory(target.t[idx], alpha[idx], ad[idx], add[idx]))
+        margins = evaluation_margins(ev, limits)
+        checks = worst(margins)
+        for c in checks:
+            if not c.ok:
+                full = np.zeros(len(target.t), bool)
+                full[idx] = exceeded(c, margins)
+                viols.append(violation(c, full, int(idx[c.index]), target.t, target.t_record))
+    ik_checks, ik_viols = _ik_limits(target, ik, valid, ik_cond_max, attempted)
+    checks += ik_checks
+    viols = sorted(viols + ik_viols, key=lambda v: v.check.margin_rel)
+    par = parasitic(ev, target.home_pose, None if ev is None else target.t_record[idx])
+    return QuakeCheck(target, limits, ik, alpha, ad, add, valid, ev, checks, viols, par, ik_cond_max, attempted)
+
+
+def _crank_rates(
+    target: PlatformTarget, model: Model, alpha: np.ndarray, converged: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Crank rates and accelerations of the target (NaN where invalid) and the valid samples
+    (converged, finite rates, a real pose)."""
+    n = len(target.t)
+    vel = np.zeros((n, 3))
+    acc = np.zeros((n, 3))
+    vel[:, target.axis_index] = target.vel
+    acc[:, target.axis_index] = target.accel
+    rates = _rates(model, n)(np.nan_to_num(alpha, nan=1.0).T, vel.T, acc.T)
+    ad, add = (np.array(r).T for r in rates)
+    finite = np.all(np.isfinite(alpha) & np.isfinite(ad) & np.isfinite(add), axis=1)
+    valid = converged & finite
+    if valid.any():
+        margin = model.direct(alpha[valid])["margin"]
+        vi = np.flatnonzero(valid)
+        valid[vi[np.min(margin, axis=1) <= 0]] = False
+    return np.where(valid[:, None], ad, np.nan), np.where(valid[:, None], add, np.nan), valid
+
+
+def _ik_limits(
+    target: PlatformTarget, ik: IKResult, valid: np.ndarray, ik_cond_max: float, attempted: np.ndarray
+) -> tuple[list[LimitCheck], list[Violation]]:
+    """The IK's own limits: "ik" (residual; a sample that gives no valid pose counts as missed) and
+    "ik_cond" (Jacobian conditioning, on the converged samples), with their violations."""
+    t = target.t
+    res = np.where(valid & np.isfinite(ik.residual), ik.residual, np.inf)
+    cond = np.where(ik.converged, ik.cond, 0.0) if ik.converged.any() else None
+    margins = sample_margins(
+        Limits(), t, ik_residual=res, ik_residual_max=IK_RESIDUAL_MAX, ik_cond=cond, ik_cond_max=ik_cond_max
+    )
+    checks = worst(margins)
+    viols = []
+    for c in checks:
+        if c.ok:
+            continue
+        if c.name == "ik":
+            v = violation(c, ~valid & attempted, c.index, t, target.t_record, residual_m=float(ik.residual[c.index]))
+            if not attempted.all():
+                stop = int(np.flatnonzero(~attempted)[0])
+                v.sentence += (
+                    f"; the check stopped after {int(np.count_nonzero(~valid & attempted))} failed IK samples, "
+                    f"the motion after t = {fmt_t(t[stop])} s was not checked"
+                )
+        else:
+            v = violation(c, exceeded(c, margins), c.index, t, target.t_record)
+        viols.append(v)
+    return checks, viols

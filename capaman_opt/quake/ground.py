@@ -1,0 +1,233 @@
+"""Record components -> processed ground motion per translation axis of H (record time).
+
+Each record component is processed in *record* time (``processing.process``; quake
+defaults in :func:`quake_processing`) and mapped to a translation axis of H (x, y or z).
+**No start ramp**: ``process`` integrates from rest, so every processed record starts
+with zero displacement and velocity.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from capaman_opt.errors import InputError
+from capaman_opt.io.records import Record
+from capaman_opt.quake.defaults import DEFAULT_BAND, QUAKE_PROCESSING
+from capaman_opt.quake.processing import ProcessingSettings, process
+from capaman_opt.quake.target import AXES, axis_peaks
+
+_VERTICAL = re.compile(r"^(up|dwn|down|ud|v|vert|vertical|z|hnz?up)$", re.I)
+_DOWN = re.compile(r"^(dwn|down)$", re.I)
+
+
+@dataclass(frozen=True)
+class RecordMotion:
+    """Processed ground motion per mapped axis, in record time, SI.
+
+    Attributes
+    ----------
+    t : (n,) record time from the window start (s).
+    t0 : record time of the first sample (s), the window start.
+    dt : sample step (s).
+    axes : mapped axes in column order.
+    accel, vel, disp : (n, m) ground acceleration (m/s^2), velocity (m/s), displacement (m).
+    components : per mapped axis: file, component, units, sign, description.
+    settings : per mapped axis the processing record (``Ground.settings``).
+    """
+
+    t: np.ndarray
+    t0: float
+    dt: float
+    axes: tuple[str, ...]
+    accel: np.ndarray
+    vel: np.ndarray
+    disp: np.ndarray
+    components: list[dict]
+    settings: list[dict]
+
+    def peaks(self) -> dict[str, dict[str, float]]:
+        """Per axis: peak |disp| (m), |vel| (m/s), |accel| (m/s^2) in record units."""
+        return axis_peaks(self.axes, self.disp, self.vel, self.accel)
+
+
+def is_vertical(component: str) -> bool:
+    """True for component names of a vertical channel (UP, Up, DWN, V, ...; a CSV column's unit suffix
+    such as ``UP_m/s^2`` or ``UP [g]`` is ignored)."""
+    c = component.strip()
+    return bool(_VERTICAL.match(c.replace(" ", "")) or _VERTICAL.match(re.split(r"[_\s\[(]", c)[0]))
+
+
+def default_axes(components: Sequence[str]) -> list[str | None]:
+    """The default axis of each component.
+
+    One component: z if it is vertical (UP, DWN, ...), else x. Two or three: the
+    horizontal ones take x then y in order, a vertical one takes z. More than three
+    horizontal or two vertical components need explicit ``axes``.
+    """
+    out: list[str | None] = []
+    horizontal = iter(("x", "y"))
+    n_vertical = 0
+    for c in components:
+        if is_vertical(c):
+            n_vertical += 1
+            out.append("z")
+        else:
+            out.append(next(horizontal, None))
+    if n_vertical > 1 or None in out:
+        raise InputError(
+            f"cannot map components {list(components)} by default (at most two horizontal and one "
+            "vertical); give --axes, e.g. --axes x,y,z, with '-' to skip a component",
+            key="axes",
+        )
+    return out
+
+
+def parse_axes(spec: str | Sequence[str], n_components: int, components: Sequence[str] = ()) -> list[str | None]:
+    """Parse ``"x,y,z"`` (or a list): one axis per component, ``-`` to skip one.
+
+    Raises InputError for an unknown or repeated axis, or a count that differs from
+    the number of components.
+    """
+    items = [s.strip() for s in spec.split(",")] if isinstance(spec, str) else [str(s).strip() for s in spec]
+    out: list[str | None] = []
+    for s in items:
+        if s in ("-", "_", "skip"):
+            out.append(None)
+        elif s.lower() in AXES:
+            out.append(s.lower())
+        else:
+            raise InputError(f"unknown axis {s!r}; expected x, y or z (or '-' to skip a component)", key="axes")
+    named = [a for a in out if a is not None]
+    if len(set(named)) != len(named):
+        raise InputError(
+            f"each axis may drive one component only, got {','.join(a or '-' for a in out)}", key="axes"
+        )
+    if not named:
+        raise InputError("no component is mapped to an axis", key="axes")
+    comp = f" ({', '.join(components)})" if components else ""
+    if len(out) > n_components:
+        raise InputError(f"{len(out)} axes given but the records have {n_components} component(s){comp}", key="axes")
+    if len(out) < n_components:
+        raise InputError(
+            f"{len(out)} axes given for {n_components} components{comp}; give one per component, '-' to skip one",
+            key="axes",
+        )
+    return out
+
+
+def quake_processing(user: dict | None, dt: float) -> ProcessingSettings:
+    """Processing settings for the table: package defaults, the quake defaults, then the user's.
+
+    Quake defaults: ``displacement_baseline_order = 6`` (PEER NGA practice; the
+    displacement drives the crank range and stroke). Unless the user sets
+    ``bandpass_hz``, the band is 0.1 .. min(25, 0.8 Nyquist) Hz, so a 50 Hz record
+    (Nyquist 25 Hz) keeps a valid low-pass corner.
+    """
+    d = dict(QUAKE_PROCESSING)
+    d.update(user or {})
+    if "bandpass_hz" not in (user or {}):
+        d["bandpass_hz"] = (DEFAULT_BAND[0], min(DEFAULT_BAND[1], 0.4 / dt))
+    s = ProcessingSettings.from_dict(d)
+    return s
+
+
+def prepare(
+    records: Sequence[Record],
+    axes: Sequence[str | None] | str | None = None,
+    processing: dict | None = None,
+    window_s: tuple[float, float] | None = None,
+) -> RecordMotion:
+    """Process the record components and map them to translation axes of H.
+
+    Parameters
+    ----------
+    records : the components, in order (e.g. the three of El Centro, or a V2 file's channels).
+    axes : one axis (x, y, z) per component, None or '-' to skip; default :func:`default_axes`.
+    processing : user processing settings (``ProcessingSettings`` field names); see
+        :func:`quake_processing` for the defaults.
+    window_s : optional (start, end) record time (s) to keep before processing.
+
+    Returns
+    -------
+    RecordMotion in record time. A component named DWN/DOWN is sign-flipped to
+    positive up. Components are cut to the shortest one; they must share DT.
+    """
+    if not records:
+        raise InputError("no record component given")
+    used = _mapped(records, axes)
+    dt = used[0][0].dt
+    for r, _ in used[1:]:
+        if abs(r.dt - dt) > 1e-9 * dt:
+            raise InputError(
+                f"{r.source}: component {r.component!r} has DT = {r.dt:g} s but {used[0][0].source} has "
+                f"{dt:g} s; combined components must share their sample step"
+            )
+    i0, n = _window(min(r.n for r, _ in used), dt, window_s)
+    t0 = i0 * dt
+    settings = quake_processing(processing, dt)
+    acc, vel, disp, info, sets = [], [], [], [], []
+    for r, a in used:
+        sign = -1.0 if (a == "z" and _DOWN.match(re.split(r"[_\s\[(]", r.component.strip())[0])) else 1.0
+        g = process(sign * np.asarray(r.accel[i0 : i0 + n]), dt, settings)
+        acc.append(g.accel)
+        vel.append(g.vel)
+        disp.append(g.disp)
+        info.append(
+            {
+                "file": r.source,
+                "component": r.component,
+                "axis": a,
+                "units": r.units,
+                "sign": sign,
+                "description": r.description,
+                "dt_s": r.dt,
+                "npts": r.n,
+            }
+        )
+        sets.append(g.settings)
+    return RecordMotion(
+        t=dt * np.arange(n),
+        t0=t0,
+        dt=dt,
+        axes=tuple(a for _, a in used),
+        accel=np.column_stack(acc),
+        vel=np.column_stack(vel),
+        disp=np.column_stack(disp),
+        components=info,
+        settings=sets,
+    )
+
+
+
+def _mapped(records: Sequence[Record], axes: Sequence[str | None] | str | None) -> list[tuple[Record, str]]:
+    """The (record, axis) pairs of the mapped components, in order."""
+    comps = [r.component or f"component {i + 1}" for i, r in enumerate(records)]
+    if axes is None:
+        mapping = default_axes(comps)
+    elif isinstance(axes, str):
+        mapping = parse_axes(axes, len(records), comps)
+    else:
+        mapping = parse_axes(list(a if a is not None else "-" for a in axes), len(records), comps)
+    return [(r, a) for r, a in zip(records, mapping, strict=True) if a is not None]
+
+
+def _window(n: int, dt: float, window_s: tuple[float, float] | None) -> tuple[int, int]:
+    """(first sample, sample count) of the record window kept (the whole record by default)."""
+    if window_s is None:
+        return 0, n
+    w0, w1 = float(window_s[0]), float(window_s[1])
+    if not (math.isfinite(w0) and math.isfinite(w1) and 0 <= w0 < w1):
+        raise InputError(f"expected [start, end] with 0 <= start < end (s), got {window_s}", key="record_window_s")
+    i0 = int(math.ceil(w0 / dt - 1e-9))
+    i1 = min(n, int(math.floor(w1 / dt + 1e-9)) + 1)
+    if i1 - i0 < 8:
+        raise InputError(
+            f"[{w0:g}, {w1:g}] s keeps {max(i1 - i0, 0)} samples of a {n * dt:g} s record; need at least 8",
+            key="record_window_s",
+        )
+    return i0, i1 - i0

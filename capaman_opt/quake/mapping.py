@@ -1,0 +1,176 @@
+"""Processed record -> platform target: similitude to table time, resampling, return ramp.
+
+- **Check grid.** By default the target keeps the record's own samples (table step
+  dt * time_scale), so every record sample is checked whatever the time scale; a
+  solve rate (``rate_hz``) resamples the scaled target instead.
+- **Return ramp.** A quintic from the record's final displacement, velocity and
+  acceleration to rest at home is appended only when the record does not end at rest
+  (|d| > 1e-6 m, |v| > 1e-6 m/s or |a| > 1e-4 m/s^2 on a mapped axis after scaling);
+  its rows reproduce no record time (``t_record`` NaN).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from capaman_opt.errors import InputError
+from capaman_opt.quake.ground import RecordMotion
+from capaman_opt.quake.home import HomeChoice
+from capaman_opt.quake.processing import Similitude, resample
+from capaman_opt.quake.target import PlatformTarget
+
+
+def _return_ramp(
+    dt: float, d: np.ndarray, v: np.ndarray, a: np.ndarray, peaks: np.ndarray, time_scale: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """Quintic per axis from (d, v, a) to rest at 0 (home).
+
+    Duration: the shortest of 0.5, 1, 2, ... 32 s of record time (times the time
+    scale) whose peak |accel| stays within max(10 % of the record's peak, |a|), its
+    peak |vel| within max(record peak, |v|) and its peak |disp| within
+    max(record peak, |d|), per axis (``peaks``: (3, m) record peaks of disp, vel,
+    accel); when none does, the one closest to those bounds. The bounds scale with the
+    record, so the ramp's length in samples does not change with the scales.
+
+    Returns
+    -------
+    disp, vel, accel : (k, m) samples after the last record sample; duration (s).
+    """
+    allowed = np.vstack([np.maximum(peaks[0], np.abs(d)), np.maximum(peaks[1], np.abs(v)),
+                         np.maximum(0.1 * peaks[2], np.abs(a))])  # fmt: skip
+    allowed = np.where(allowed > 0, allowed, 1e-300)
+    best = None
+    for rec_s in (0.5, 1.0, 2.0, 4.0, 8.0, 16.0, 32.0):
+        T = rec_s * time_scale
+        k = max(2, int(math.ceil(T / dt)))
+        T = k * dt
+        tau = dt * np.arange(1, k + 1)[:, None]
+        # c3..c5 of d + v t + a/2 t^2 + c3 t^3 + c4 t^4 + c5 t^5 with d = v = a = 0 at T
+        m = np.array([[T**3, T**4, T**5], [3 * T**2, 4 * T**3, 5 * T**4], [6 * T, 12 * T**2, 20 * T**3]])
+        rhs = -np.vstack([d + v * T + a * T**2 / 2, v + a * T, a])
+        c3, c4, c5 = np.linalg.solve(m, rhs)
+        dd = d + v * tau + a / 2 * tau**2 + c3 * tau**3 + c4 * tau**4 + c5 * tau**5
+        vv = v + a * tau + 3 * c3 * tau**2 + 4 * c4 * tau**3 + 5 * c5 * tau**4
+        aa = a + 6 * c3 * tau + 12 * c4 * tau**2 + 20 * c5 * tau**3
+        used = np.vstack([np.max(np.abs(x), axis=0) for x in (dd, vv, aa)])
+        score = float(np.max(used / allowed))
+        if best is None or score < best[0] - 1e-12:
+            best = (score, dd, vv, aa, T)
+        if score <= 1.0 + 1e-9:
+            break
+    _, dd, vv, aa, T = best
+    dd[-1], vv[-1], aa[-1] = 0.0, 0.0, 0.0  # exactly at rest at home (round-off of the solve)
+    return dd, vv, aa, T
+
+
+def to_platform(
+    motion: RecordMotion,
+    similitude: Similitude,
+    home: HomeChoice,
+    *,
+    rate_hz: float | None = None,
+    ramp: bool = True,
+) -> PlatformTarget:
+    """Scale a processed record to table time and put it on the platform about home.
+
+    Parameters
+    ----------
+    motion : processed record (record time).
+    similitude : length / time (or amplitude) scales.
+    home : home pose.
+    rate_hz : solve rate in table time (Hz); default the record's own samples
+        (step dt * time_scale).
+    ramp : append the return ramp to rest at home when needed (see module notes).
+
+    Returns
+    -------
+    PlatformTarget in table time; ``t_record = t0 + t / time_scale`` on record rows,
+    NaN on ramp rows.
+    """
+    similitude.validate()
+    f = similitude.factors()
+    T, L = f["time"], f["length"]
+    t = motion.t * T
+    disp = motion.disp * L
+    vel = motion.vel * f["velocity"]
+    acc = motion.accel * f["acceleration"]
+    if rate_hz is not None:
+        t, disp, vel, acc = _resampled(t, disp, vel, acc, rate_hz)
+    t_record = motion.t0 + t / T
+    dt = float(t[1] - t[0])
+    ramp_info: dict[str, Any] = {"added": False}
+    if ramp:
+        t, disp, vel, acc, t_record, ramp_info = _with_ramp(t, disp, vel, acc, t_record, T)
+    info = {
+        "components": motion.components,
+        "processing": motion.settings,
+        "similitude": similitude.to_dict(),
+        "home": home.to_dict(),
+        "ramp": ramp_info,
+        "record_window_s": [motion.t0, motion.t0 + motion.t[-1]],
+        "rate_hz": rate_hz if rate_hz is not None else 1.0 / dt,
+        "grid": "resampled" if rate_hz is not None else "record samples",
+    }
+    return PlatformTarget(
+        t=t - t[0],
+        axes=motion.axes,
+        disp=disp,
+        vel=vel,
+        accel=acc,
+        home_alpha=np.asarray(home.alpha, float),
+        home_pose=np.asarray(home.pose, float),
+        t_record=t_record,
+        time_scale=T,
+        length_scale=L,
+        info=info,
+    )
+
+
+
+def _resampled(
+    t: np.ndarray, disp: np.ndarray, vel: np.ndarray, acc: np.ndarray, rate_hz: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The scaled target resampled at ``rate_hz`` (table time), still starting at rest."""
+    if not (isinstance(rate_hz, (int, float)) and math.isfinite(rate_hz) and rate_hz > 0):
+        raise InputError(f"expected a positive rate in Hz, got {rate_hz!r}", key="rate_hz")
+    if (t[-1] - t[0]) * rate_hz < 3:
+        raise InputError(
+            f"{rate_hz:g} Hz gives fewer than 4 samples over the {t[-1]:.4g} s of table time", key="rate_hz"
+        )
+    cols = []
+    for x in (disp, vel, acc):
+        out = []
+        for j in range(x.shape[1]):
+            tn, xn = resample(t, x[:, j], rate_hz)
+            out.append(xn)
+        cols.append(np.column_stack(out))
+    disp, vel, acc = cols
+    disp[0], vel[0] = 0.0, 0.0  # the processed record starts at rest; resampling keeps it there
+    return tn, disp, vel, acc
+
+
+def _with_ramp(
+    t: np.ndarray, disp: np.ndarray, vel: np.ndarray, acc: np.ndarray, t_record: np.ndarray, time_scale: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
+    """The target with the return ramp appended when it does not end at rest, and the ramp's description."""
+    d1, v1, a1 = disp[-1], vel[-1], acc[-1]
+    if not (np.any(np.abs(d1) > 1e-6) or np.any(np.abs(v1) > 1e-6) or np.any(np.abs(a1) > 1e-4)):
+        return t, disp, vel, acc, t_record, {"added": False}
+    dt = float(t[1] - t[0])
+    peaks = np.vstack([np.max(np.abs(x), axis=0) for x in (disp, vel, acc)])
+    dd, vv, aa, dur = _return_ramp(dt, d1, v1, a1, peaks, time_scale)
+    k = dd.shape[0]
+    t = np.concatenate([t, t[-1] + dt * np.arange(1, k + 1)])
+    disp, vel, acc = np.vstack([disp, dd]), np.vstack([vel, vv]), np.vstack([acc, aa])
+    t_record = np.concatenate([t_record, np.full(k, np.nan)])
+    info = {
+        "added": True,
+        "duration_s": dur,
+        "samples": k,
+        "from": {"disp_m": d1.tolist(), "vel_mps": v1.tolist(), "accel_mps2": a1.tolist()},
+        "law": "quintic to rest at home",
+    }
+    return t, disp, vel, acc, t_record, info

@@ -1,0 +1,256 @@
+"""The report dictionaries of a quake run (report.json), each built once here.
+
+- :func:`limits_report`: per limit, the worst crank's entry (peak, limit, margin, times)
+  with ``per_crank``, and the peaks of quantities no limit bounds; :func:`fit_limits_report`
+  the same entries for a fit's dense check.
+- :func:`parasitic`: the rotation of the platform away from home (theta, phi, psi).
+- :func:`check_report`, :func:`run_report`: the check's part and the common part.
+- :func:`peer_displacement`: our processed displacement against PEER's own.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from capaman_opt.limits import DEG, LimitCheck, Limits
+from capaman_opt.model.model import Evaluation
+from capaman_opt.quake.defaults import IK_TOL
+from capaman_opt.quake.spectra import compare_displacement
+
+if TYPE_CHECKING:  # types only: the check imports this module
+    from capaman_opt.quake.feasibility import QuakeCheck
+    from capaman_opt.quake.ground import RecordMotion
+    from capaman_opt.quake.home import HomeChoice
+    from capaman_opt.quake.processing import Similitude
+    from capaman_opt.quake.target import PlatformTarget
+
+
+def finite_or_none(x: float) -> float | None:
+    """x as a float, or None when it is not finite (JSON has no NaN)."""
+    return float(x) if math.isfinite(x) else None
+
+
+def parasitic(ev: Evaluation | None, home_pose: np.ndarray, t_record: np.ndarray | None = None) -> dict:
+    """Per rotation angle (theta, phi, psi): home value, peak and RMS deviation from home (deg), and when.
+
+    ``t_record`` : (N,) record time of the evaluation's samples, to say when in record time too.
+    """
+    out = {}
+    for j, name in enumerate(("theta", "phi", "psi")):
+        home = math.degrees(home_pose[3 + j])
+        if ev is None:
+            out[f"{name}_deg"] = {"home": home, "peak": math.nan, "rms": math.nan, "t_s": math.nan}
+            continue
+        dev = np.degrees(ev.pose[:, 3 + j] - home_pose[3 + j])
+        i = int(np.argmax(np.abs(dev)))
+        e = {"home": home, "peak": float(abs(dev[i])), "rms": float(np.sqrt(np.mean(dev**2))), "t_s": float(ev.t[i])}
+        if t_record is not None:
+            e["t_record_s"] = float(t_record[i])
+        out[f"{name}_deg"] = e
+    return out
+
+
+def entry(c: LimitCheck, t_record: float) -> dict:
+    """One limit's report entry; ``t_record`` the record time of its worst sample (NaN: none)."""
+    return {
+        "checked": True,
+        "peak": c.peak,
+        "limit": c.limit,
+        "margin": c.margin,
+        "margin_rel": c.margin_rel,
+        "t_s": c.t_s,
+        "t_record_s": finite_or_none(t_record),
+        "crank": c.crank,
+        "unit": c.unit,
+        "label": c.label,
+        "ok": c.ok,
+    }
+
+
+def _by_name(checks: list[LimitCheck]) -> dict[str, list[LimitCheck]]:
+    by: dict[str, list[LimitCheck]] = {}
+    for c in checks:
+        by.setdefault(c.name, []).append(c)
+    return by
+
+
+def limits_report(qc: QuakeCheck) -> dict[str, dict]:
+    """Per limit name: the worst crank's entry (peak, limit, margin, t_s, t_record_s, crank) plus ``per_crank``.
+
+    Limits that are not set are listed with ``checked: false`` and the peak the
+    motion reaches, so the report shows every quantity a limit could bound.
+    """
+    idx = np.flatnonzero(qc.valid)
+    tr = qc.target.t_record
+
+    def t_rec(c: LimitCheck) -> float:
+        i = c.index if c.name in ("ik", "ik_cond") else int(idx[c.index])
+        return float(tr[i]) if 0 <= i < len(tr) else math.nan
+
+    out: dict[str, dict] = {}
+    for name, cs in _by_name(qc.checks).items():
+        w = min(cs, key=lambda c: c.margin_rel)
+        e = entry(w, t_rec(w))
+        if len(cs) > 1 or cs[0].crank is not None:
+            e["per_crank"] = [entry(c, t_rec(c)) for c in cs]
+        out[name] = e
+    if qc.evaluation is not None:
+        out.update({k: v for k, v in unlimited_peaks(qc.evaluation, tr[idx]).items() if k not in out})
+    return out
+
+
+def unlimited_peaks(ev: Evaluation, t_record: np.ndarray) -> dict[str, dict]:
+    """The peak of every quantity a limit could bound, as ``checked: false`` entries."""
+    peaks = {
+        "torque": (np.abs(ev.tau), "N m", 1.0),
+        "speed": (np.abs(ev.traj.alpha_dot), "deg/s", DEG),
+        "accel": (np.abs(ev.traj.alpha_ddot), "deg/s^2", DEG),
+        "stroke": (np.abs(ev.s), "m", 1.0),
+        "cone": (ev.cone[:, None], "deg", DEG),
+        "cond": (ev.cond[:, None], "", 1.0),
+    }
+    out: dict[str, dict] = {}
+    for name, (v, unit, f) in peaks.items():
+        i, k = np.unravel_index(int(np.argmax(v)), v.shape)
+        out[name] = {
+            "checked": False,
+            "peak": float(v[i, k] / f),
+            "limit": None,
+            "margin": None,
+            "t_s": float(ev.t[i]),
+            "t_record_s": finite_or_none(t_record[i]),
+            "crank": int(k) + 1 if v.shape[1] == 3 else None,
+            "unit": unit,
+        }
+    a = np.degrees(ev.traj.alpha)
+    out["crank_range"] = {"checked": False, "limit": None, "min_deg": float(a.min()), "max_deg": float(a.max())}
+    return out
+
+
+def fit_limits_report(checks: list[LimitCheck], t: np.ndarray, t_record: np.ndarray) -> dict[str, dict]:
+    """Per limit name: the worst crank's entry of a fit's dense check (``t``, ``t_record`` its samples)."""
+    out = {}
+    for name, cs in _by_name(checks).items():
+        w = min(cs, key=lambda c: c.margin_rel)
+        out[name] = entry(w, float(t_record[int(np.argmin(np.abs(t - w.t_s)))]))
+    return out
+
+
+def check_report(qc: QuakeCheck) -> dict:
+    """The check's part of report.json: feasible, verdict, limits, parasitic rotation, target summary."""
+    tg = qc.target
+    rec = np.isfinite(tg.t_record)
+    return {
+        "feasible": qc.feasible,
+        "verdict": qc.verdict,
+        "violations": [
+            {
+                "limit": v.check.name,
+                "crank": v.check.crank,
+                "sentence": v.sentence,
+                "intervals_s": [[float(tg.t[a]), float(tg.t[b])] for a, b in v.intervals],
+                "intervals_record_s": [
+                    [finite_or_none(tg.t_record[a]), finite_or_none(tg.t_record[b])] for a, b in v.intervals
+                ],
+            }
+            for v in qc.violations
+        ],
+        "limits": limits_report(qc),
+        "ik": {
+            "samples": int(len(tg.t)),
+            "converged": int(np.count_nonzero(qc.ik.converged)),
+            "max_residual_m": float(np.max(qc.ik.residual)),
+            "max_cond": float(np.nanmax(np.where(qc.ik.converged, qc.ik.cond, np.nan)))
+            if qc.ik.converged.any()
+            else None,
+            "cond_max": qc.ik_cond_max,
+            "tol_m": IK_TOL,
+        },
+        "parasitic_rotation": qc.parasitic,
+        "target": {
+            "axes": list(tg.axes),
+            "samples": int(len(tg.t)),
+            "duration_s": float(tg.t[-1]),
+            "record_samples": int(np.count_nonzero(rec)),
+            "dt_s": tg.dt,
+            "time_scale": tg.time_scale,
+            "length_scale": tg.length_scale,
+            "peaks_table": tg.peaks(),
+        },
+    }
+
+
+
+def run_report(
+    name: str,
+    motion: RecordMotion,
+    home: HomeChoice,
+    target: PlatformTarget,
+    similitude: Similitude,
+    *,
+    time_rule: float | None,
+    limits: Limits,
+    limits_source: str,
+    ik_cond_max: float,
+    problem: dict | None,
+    peer: dict | None = None,
+) -> dict:
+    """The part of report.json common to ``quake check`` and ``quake fit``.
+
+    ``time_rule`` None: time scale sqrt(L); ``peer``: PEER's displacement series by
+    record file (see :func:`peer_displacement`); ``problem``: the problem file as a dict.
+    """
+    f = similitude.factors()
+    if time_rule is None:
+        rule = "time_scale = sqrt(length_scale)"
+    elif similitude.amplitude_scale is not None:
+        rule = "amplitude scale (length_scale = amplitude_scale * time_scale^2)"
+    else:
+        rule = "explicit time scale"
+    return {
+        "name": name,
+        "records": motion.components,
+        "axes": {c["axis"]: c["component"] for c in motion.components},
+        "similitude": {"length_scale": f["length"], "time_scale": f["time"], "rule": rule, "factors": f},
+        "home": home.to_dict(),
+        "processing": {
+            "settings": motion.settings[0]["processing"],
+            "per_component": motion.settings,
+            "record_window_s": [motion.t0, motion.t0 + float(motion.t[-1])],
+            "record_peaks": motion.peaks(),
+            "peer_displacement": peer_displacement(motion, peer or {}),
+        },
+        "ramp": target.info["ramp"],
+        "grid": {"solve": target.info["grid"], "rate_hz": target.info["rate_hz"]},
+        "limits_used": {"source": limits_source, "values": limits.to_file_dict(), "ik_cond_max": ik_cond_max},
+        "problem": problem,
+    }
+
+
+def peer_displacement(motion: RecordMotion, peer: dict[str, dict]) -> dict:
+    """Our processed displacement against PEER's own, per axis (``processing.compare_displacement``,
+    PEER's as the reference, record time, the same window).
+
+    ``peer`` : by record file, PEER's displacement beside it as read by the io layer:
+    ``{"file", "disp" (m), "dt" (s)}``, or ``{"file", "error"}`` when it could not be read.
+    """
+    out: dict[str, Any] = {}
+    for j, c in enumerate(motion.components):
+        p = peer.get(c["file"])
+        if p is None:
+            continue
+        if "error" in p:
+            out[c["axis"]] = {"file": p["file"], "error": p["error"]}
+            continue
+        d2, dt = p["disp"], p["dt"]
+        i0 = int(round(motion.t0 / motion.dt))
+        n = min(len(motion.t), len(d2) - i0)
+        if abs(dt - motion.dt) > 1e-9 * dt or n < 4:
+            out[c["axis"]] = {"file": p["file"], "error": "sample step or length differs from the record"}
+            continue
+        cmp = compare_displacement(motion.disp[:n, j], c["sign"] * d2[i0 : i0 + n])
+        out[c["axis"]] = {"file": p["file"], "samples": n, **cmp, "units": "m (peaks, rms_diff)"}
+    return out

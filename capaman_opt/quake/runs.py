@@ -1,0 +1,203 @@
+"""A whole ``quake check`` or ``quake fit`` run as one library call: job in, report and results out.
+
+The io layer reads a ``QuakeJob`` (problem file, CLI options, records); these functions
+compute everything the CLI writes (report dictionaries included), without touching a file.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from capaman_opt.limits import LimitCheck, Limits
+from capaman_opt.limits import check as check_limits
+from capaman_opt.model.model import Evaluation, Model
+from capaman_opt.nlp import Progress
+from capaman_opt.quake import fit as quake_fit
+from capaman_opt.quake.defaults import IK_COND_MAX, SCALE_TOL
+from capaman_opt.quake.feasibility import QuakeCheck, check
+from capaman_opt.quake.ground import RecordMotion, prepare
+from capaman_opt.quake.home import HomeChoice, resolve_home
+from capaman_opt.quake.mapping import to_platform
+from capaman_opt.quake.processing import Similitude
+from capaman_opt.quake.report import check_report, fit_limits_report, parasitic, run_report
+from capaman_opt.quake.search import max_length_scale, min_time_scale
+from capaman_opt.quake.target import PlatformTarget
+from capaman_opt.quake.verdict import evaluation_violations
+
+
+@dataclass
+class QuakeJob:
+    """Everything a quake run needs, resolved from the CLI, the problem file and defaults.
+
+    Attributes
+    ----------
+    name : the run's name (output folder, report).
+    records : the record components (``io.records.Record``), in order.
+    axes : axis per component (see ``ground.prepare``), or None for the default.
+    similitude : the scales; ``time_rule`` None when the time scale is sqrt(L).
+    processing : user processing settings (``ProcessingSettings`` field names).
+    home : (3,) home crank angles (rad), or None to choose it.
+    rate_hz, window, ramp, ik_cond_max : see ``to_platform``, ``prepare``, ``check``.
+    search, tol : run the scale searches, their relative tolerance.
+    model, limits, limits_source : the model, the limits and where they come from.
+    export_rate_hz : rate of the exported crank table (Hz).
+    problem : the problem file as a dict (for the report), or None.
+    fit : the fit's settings, or None for the defaults.
+    peer : PEER's displacement beside each record file (``report.peer_displacement``).
+    """
+
+    name: str
+    records: list
+    axes: str | list | None
+    similitude: Similitude
+    time_rule: float | None
+    processing: dict
+    home: np.ndarray | None
+    rate_hz: float | None
+    window: tuple[float, float] | None
+    model: Model
+    limits: Limits
+    limits_source: str = "default"
+    export_rate_hz: float = 100.0
+    ramp: bool = True
+    ik_cond_max: float = IK_COND_MAX
+    search: bool = True
+    tol: float = SCALE_TOL
+    problem: dict | None = None
+    fit: quake_fit.FitSettings | None = None
+    peer: dict = field(default_factory=dict)
+
+    def prepare(self) -> tuple[RecordMotion, HomeChoice, PlatformTarget]:
+        """Processed record, home pose and platform target on the solve grid."""
+        motion = prepare(self.records, self.axes, self.processing, self.window)
+        home = resolve_home(motion, self.model, self.limits, self.home, self.ik_cond_max)
+        return motion, home, self.target(motion, home, self.rate_hz)
+
+    def target(self, motion: RecordMotion, home: HomeChoice, rate_hz: float | None) -> PlatformTarget:
+        """The platform target at ``rate_hz`` (None: the record's samples)."""
+        return to_platform(motion, self.similitude, home, rate_hz=rate_hz, ramp=self.ramp)
+
+    def report(self, motion: RecordMotion, home: HomeChoice, target: PlatformTarget) -> dict:
+        """The part of report.json common to check and fit."""
+        return run_report(
+            self.name, motion, home, target, self.similitude, time_rule=self.time_rule, limits=self.limits,
+            limits_source=self.limits_source, ik_cond_max=self.ik_cond_max, problem=self.problem, peer=self.peer,
+        )  # fmt: skip
+
+
+@dataclass
+class CheckRun:
+    """A ``quake check``: the report (without files, times, versions), the check and the table's check."""
+
+    report: dict
+    target: PlatformTarget
+    check: QuakeCheck
+    table: QuakeCheck | None  # the check on the export grid, when the record is feasible
+
+
+def run_check(job: QuakeJob) -> CheckRun:
+    """Check the record at the job's scales, the exported table's grid again, and search the scales."""
+    motion, home, target = job.prepare()
+    qc = check(target, job.model, job.limits, ik_cond_max=job.ik_cond_max)
+    report = job.report(motion, home, target)
+    report.update(check_report(qc))
+    # The exported table is solved again on the export grid (exact IK there), and checked again.
+    table = None
+    if qc.feasible:
+        if job.rate_hz is not None and abs(job.rate_hz - job.export_rate_hz) < 1e-9:
+            table = qc
+        else:
+            table = check(job.target(motion, home, job.export_rate_hz), job.model, job.limits,
+                          ik_cond_max=job.ik_cond_max)  # fmt: skip
+        if not table.feasible:
+            report["feasible"] = False
+            report["verdict"] = [f"at the export rate {job.export_rate_hz:g} Hz: {v}" for v in table.verdict]
+    report.update(_searches(job, motion, home))
+    return CheckRun(report, target, qc, table)
+
+
+def _searches(job: QuakeJob, motion: RecordMotion, home: HomeChoice) -> dict:
+    out: dict = {}
+    if not job.search:
+        for k in ("max_length_scale", "min_time_scale"):
+            out[k] = None
+            out[f"{k}_reason"] = "not searched (--no-search or [quake] search = false)"
+        return out
+    kw = {"rate_hz": job.rate_hz, "ramp": job.ramp, "tol": job.tol, "ik_cond_max": job.ik_cond_max}
+    ml = max_length_scale(motion, job.model, job.limits, home, time_scale=job.time_rule, **kw)
+    L = job.similitude.resolved_length_scale()
+    mt = min_time_scale(motion, job.model, job.limits, home, length_scale=L, **kw)
+    for k, s in (("max_length_scale", ml), ("min_time_scale", mt)):
+        out[k] = s.value
+        out[f"{k}_reason"] = s.reason
+        out[f"{k}_search"] = s.to_dict()
+    return out
+
+
+def table_report(table: QuakeCheck, rate_hz: float) -> dict:
+    """The ``crank_table`` entry of a check's report."""
+    return {
+        "file": "crank_table.csv",
+        "rate_hz": rate_hz,
+        "rows": int(len(table.target.t)),
+        "ramp_rows": int(np.count_nonzero(~np.isfinite(table.target.t_record))),
+        "limits_ok": table.feasible,
+        "max_ik_residual_m": float(np.max(table.ik.residual)),
+    }
+
+
+@dataclass
+class FitRun:
+    """A ``quake fit``: the report, the result, and the exported table's evaluation and checks."""
+
+    report: dict
+    target: PlatformTarget
+    result: quake_fit.FitResult
+    table: Evaluation  # the fitted motion at the export rate
+    table_checks: list[LimitCheck]
+    table_t_record: np.ndarray
+
+
+def run_fit(job: QuakeJob, progress: Progress | None = None) -> FitRun:
+    """The best feasible reproduction at the job's scales, and its table at the export rate, checked again."""
+    motion, home, target = job.prepare()
+    res = quake_fit.fit(target, job.model, job.limits, settings=job.fit, progress=progress)
+    ev = res.evaluation
+    checks = list(res.checks)
+    t_rec = target.record_time(ev.t)
+    report = job.report(motion, home, target)
+    report.update(
+        {
+            "status": res.status,
+            "optimal": bool(res.optimal),
+            "message": res.message,
+            "within_limits": all(c.ok for c in checks),
+            "limits": fit_limits_report(checks, ev.t, t_rec),
+            "verdict": [v.sentence for v in evaluation_violations(ev, checks, job.limits, t_rec)],
+            "fidelity": res.fidelity,
+            "stats": res.stats,
+            "fit_settings": res.settings,
+            "parasitic_rotation": parasitic(ev, target.home_pose),
+            "target": {
+                "axes": list(target.axes),
+                "samples": int(len(target.t)),
+                "duration_s": float(target.t[-1]),
+                "time_scale": target.time_scale,
+                "length_scale": target.length_scale,
+            },
+        }
+    )
+    # The table at [export] rate_hz: the fit's exact piecewise-cubic motion sampled there, checked again.
+    _, ev_x = res.resample(job.export_rate_hz)
+    checks_x = check_limits(ev_x, job.limits)
+    t_rec_x = target.record_time(ev_x.t)
+    report["crank_table"] = {
+        "file": "crank_table.csv",
+        "rate_hz": job.export_rate_hz,
+        "rows": int(len(ev_x.t)),
+        "within_limits": all(c.ok for c in checks_x),
+        "violations": [v.sentence for v in evaluation_violations(ev_x, checks_x, job.limits, t_rec_x)],
+    }
+    return FitRun(report, target, res, ev_x, checks_x, t_rec_x)

@@ -1,0 +1,297 @@
+"""Scale searches on the check's verdict: the largest feasible length scale, the fastest time scale.
+
+:func:`max_length_scale` and :func:`min_time_scale` bracket the scale on a decade
+grid, then shrink the bracket (secant steps on the binding limit's margin, bisection
+otherwise) to a relative width ``tol``; the verdicts are assumed monotone in the scale.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from capaman_opt.limits import TOL, Limits
+from capaman_opt.model.model import Model
+from capaman_opt.quake.defaults import IK_COND_MAX, L_RANGE, SCALE_TOL, T_RANGE
+from capaman_opt.quake.feasibility import QuakeCheck, check
+from capaman_opt.quake.ground import RecordMotion
+from capaman_opt.quake.home import HomeChoice
+from capaman_opt.quake.mapping import to_platform
+from capaman_opt.quake.processing import Similitude
+
+
+@dataclass
+class ScaleSearch:
+    """Result of a bisection over a scale.
+
+    Attributes
+    ----------
+    name : "length_scale" or "time_scale".
+    value : the best scale found (largest feasible L, smallest feasible T), or None.
+    reason : why the value is None (or a note when the search ran off its range).
+    rule : how the other scale follows (e.g. "time_scale = sqrt(length_scale)").
+    tol : relative bracket width at the end (value feasible, value (1 + tol) infeasible).
+    infeasible_above : the nearest infeasible scale found (L) / below (T).
+    binding : the worst violation at that infeasible scale.
+    trials : every (scale, feasible, worst violation) evaluated, in order.
+    """
+
+    name: str
+    value: float | None
+    reason: str | None
+    rule: str
+    tol: float
+    infeasible_at: float | None
+    binding: str | None
+    trials: list[dict]
+
+    def to_dict(self) -> dict:
+        """JSON-friendly copy."""
+        return {
+            "value": self.value,
+            "reason": self.reason,
+            "rule": self.rule,
+            "tol_rel": self.tol,
+            "infeasible_at": self.infeasible_at,
+            "binding": self.binding,
+            "evaluations": len(self.trials),
+            "trials": self.trials,
+        }
+
+
+def _margins(qc: QuakeCheck) -> dict[tuple[str, int | None], float]:
+    """Relative margin of every check, by (limit, crank)."""
+    return {(c.name, c.crank): c.margin_rel for c in qc.checks}
+
+
+@dataclass
+class _Trial:
+    scale: float
+    ok: bool
+    worst: str | None
+    worst_key: tuple[str, int | None] | None
+    margins: dict[tuple[str, int | None], float]
+
+    def to_dict(self) -> dict:
+        return {"scale": self.scale, "feasible": self.ok, "worst": self.worst}
+
+
+def _bisect(
+    feasible: Callable[[float], _Trial],
+    good: _Trial,
+    bad: _Trial,
+    tol: float,
+    trials: list[dict],
+    phi: Callable[[float], float] = lambda s: s,
+) -> tuple[float, float, str | None]:
+    """Shrink a (feasible, infeasible) bracket of a scale to a relative width ``tol``.
+
+    Secant steps (regula falsi) on the margin of the limit that fails at the
+    infeasible end, in a variable ``phi(scale)`` where that margin is nearly linear
+    (the length scale itself; 1 / T^2 for a time scale, as inertial torques go), each
+    followed by a probe just across the estimate (0.9 tol away) that closes the
+    bracket when the estimate is good. Bisection in log scale whenever the margin is
+    not usable (IK failure is not a smooth measure) or a probe failed to close.
+    """
+    probe, last_ok = False, True
+    while max(good.scale, bad.scale) / min(good.scale, bad.scale) > 1.0 + tol:
+        lo, hi = min(good.scale, bad.scale), max(good.scale, bad.scale)
+        key = bad.worst_key
+        gg, gb = good.margins.get(key, math.nan), bad.margins.get(key, math.nan)
+        usable = (
+            key is not None and key[0] not in ("ik", "ik_cond", "dk_margin", "cond")
+            and math.isfinite(gg) and math.isfinite(gb) and gg > -TOL > gb > -10.0
+        )  # fmt: skip
+        step = 1.0 + 0.9 * tol
+        if probe:
+            # just across the last estimate, towards the other end
+            x = good.scale * step if bad.scale > good.scale else good.scale / step
+            x = x if lo < x < hi else math.sqrt(lo * hi)
+            if last_ok is False:
+                x = bad.scale / step if bad.scale > good.scale else bad.scale * step
+                x = x if lo < x < hi else math.sqrt(lo * hi)
+            probe = False
+        elif usable:
+            pg, pb = phi(good.scale), phi(bad.scale)
+            pr = pg + (pb - pg) * (gg + TOL) / (gg - gb)  # root of margin + 0.1 % = 0
+            x = _phi_inverse(phi, pr, lo, hi)
+            x = min(max(x, lo * (1 + 0.45 * tol)), hi / (1 + 0.45 * tol))
+            probe = True
+        else:
+            x = math.sqrt(lo * hi)
+        tr = feasible(x)
+        trials.append(tr.to_dict())
+        last_ok = tr.ok
+        if tr.ok:
+            good = tr
+        else:
+            bad = tr
+    return good.scale, bad.scale, bad.worst
+
+
+def _phi_inverse(phi: Callable[[float], float], value: float, lo: float, hi: float) -> float:
+    """The scale in [lo, hi] where the monotone ``phi`` equals ``value`` (bisection in log scale)."""
+    a, b = math.log(lo), math.log(hi)
+    fa = phi(lo) - value
+    for _ in range(60):
+        m = 0.5 * (a + b)
+        fm = phi(math.exp(m)) - value
+        if (fm > 0) == (fa > 0):
+            a, fa = m, fm
+        else:
+            b = m
+    return math.exp(0.5 * (a + b))
+
+
+def _feasibility(
+    motion: RecordMotion,
+    model: Model,
+    limits: Limits,
+    home: HomeChoice,
+    sim_of: Callable[[float], Similitude],
+    rate_hz: float | None,
+    ramp: bool,
+    ik_cond_max: float,
+) -> Callable[[float], _Trial]:
+    def f(s: float) -> _Trial:
+        tg = to_platform(motion, sim_of(s), home, rate_hz=rate_hz, ramp=ramp)
+        # Only the verdict is needed: stop the IK at the first failing chunk.
+        qc = check(tg, model, limits, ik_cond_max=ik_cond_max, max_failures=0)
+        v = qc.violations[0] if qc.violations else None
+        key = (v.check.name, v.check.crank) if v else None
+        return _Trial(s, qc.feasible, v.sentence if v else None, key, _margins(qc))
+
+    return f
+
+
+def _search(
+    name: str,
+    feas: Callable[[float], _Trial],
+    grid: np.ndarray,
+    rule: str,
+    tol: float,
+    none_feasible: Callable[[float, str | None, list[dict]], str],
+    phi: Callable[[float], float] = lambda s: s,
+) -> ScaleSearch:
+    """Walk ``grid`` (easiest scale first) to the first infeasible scale, then shrink the bracket.
+
+    ``none_feasible(scale, worst, trials)`` gives the reason when the first scale already fails.
+    """
+    trials: list[dict] = []
+    last_good: _Trial | None = None
+    for x in grid:
+        tr = feas(float(x))
+        trials.append(tr.to_dict())
+        if tr.ok:
+            last_good = tr
+            continue
+        if last_good is None:
+            why = none_feasible(float(x), tr.worst, trials)
+            return ScaleSearch(name, None, why, rule, tol, float(x), tr.worst, trials)
+        good, bad, binding = _bisect(feas, last_good, tr, tol, trials, phi)
+        return ScaleSearch(name, good, None, rule, tol, bad, binding or tr.worst, trials)
+    word = "length scale tried, up to" if name == "length_scale" else "time scale tried, down to"
+    return ScaleSearch(name, float(grid[-1]), f"feasible at every {word} {grid[-1]:g}", rule, tol, None, None, trials)
+
+
+def max_length_scale(
+    motion: RecordMotion,
+    model: Model,
+    limits: Limits,
+    home: HomeChoice,
+    *,
+    time_scale: float | None = None,
+    rate_hz: float | None = None,
+    ramp: bool = True,
+    tol: float = SCALE_TOL,
+    scale_range: tuple[float, float] = L_RANGE,
+    ik_cond_max: float = IK_COND_MAX,
+) -> ScaleSearch:
+    """The largest length scale at which the record is feasible.
+
+    The time scale follows the user's rule: sqrt(L) (similitude keeping
+    accelerations) when ``time_scale`` is None, else that fixed value. Scales
+    ``scale_range[0] * 10^k`` are tried upwards until one is infeasible, then the
+    bracket is bisected geometrically to a relative width ``tol``. The verdict is
+    assumed monotone in L (larger motions are harder).
+
+    Returns
+    -------
+    ScaleSearch; value None with the reason when even the smallest scale is infeasible.
+    """
+    rule = "time_scale = sqrt(length_scale)" if time_scale is None else f"time_scale = {time_scale:g} (fixed)"
+
+    def feasibility(sim_of: Callable[[float], Similitude]) -> Callable[[float], _Trial]:
+        return _feasibility(motion, model, limits, home, sim_of, rate_hz, ramp, ik_cond_max)
+
+    def none_feasible(L: float, worst: str | None, trials: list[dict]) -> str:
+        T = math.sqrt(L) if time_scale is None else time_scale
+        # Would a slow motion (accelerations near zero) at this tiny L pass? Tells
+        # inertial from static causes (e.g. the weight alone at home over the torque limit).
+        slow = feasibility(lambda s: Similitude(length_scale=L, time_scale=s))(T_RANGE[1])
+        trials.append({**slow.to_dict(), "scale": L, "time_scale": T_RANGE[1]})
+        if not slow.ok:
+            return (
+                f"infeasible at every length scale and time scale: even at L = {L:g} and a slow time scale "
+                f"{T_RANGE[1]:g} (accelerations near zero) {slow.worst}; the limits are not met at rest near "
+                "home (e.g. the weight alone); change the home pose or the limits"
+            )
+        if time_scale is None:
+            return (
+                f"infeasible at every length scale: even at L = {L:g} (time scale {T:.3g}) {worst}. "
+                "Under similitude with time scale sqrt(L) the table's accelerations equal the record's at "
+                "every L, so the inertial torques do not shrink with L; only a slower time scale helps "
+                "(see min_time_scale)"
+            )
+        return f"infeasible at every length scale: even at L = {L:g} (time scale {T:.3g}) {worst}"
+
+    lo, hi = scale_range
+    grid = lo * 10.0 ** np.arange(0, int(round(math.log10(hi / lo))) + 1)
+    feas = feasibility(lambda L: Similitude(length_scale=L, time_scale=time_scale))
+    return _search("length_scale", feas, grid, rule, tol, none_feasible)
+
+
+def min_time_scale(
+    motion: RecordMotion,
+    model: Model,
+    limits: Limits,
+    home: HomeChoice,
+    *,
+    length_scale: float,
+    rate_hz: float | None = None,
+    ramp: bool = True,
+    tol: float = SCALE_TOL,
+    scale_range: tuple[float, float] = T_RANGE,
+    ik_cond_max: float = IK_COND_MAX,
+) -> ScaleSearch:
+    """The smallest (fastest) time scale at which the record stays feasible at length scale L.
+
+    Time scales ``scale_range[1] / 10^k`` are tried downwards until one is
+    infeasible, then the bracket is bisected geometrically to a relative width
+    ``tol``. A larger time scale is slower: velocities shrink as 1/T and
+    accelerations as 1/T^2, displacements do not change.
+
+    Returns
+    -------
+    ScaleSearch; value None with the reason when even the slowest time scale is
+    infeasible (the displacements alone exceed a limit).
+    """
+    rule = f"length_scale = {length_scale:g} (fixed)"
+
+    def none_feasible(T: float, worst: str | None, trials: list[dict]) -> str:
+        return (
+            f"infeasible at every time scale: even at T = {T:g} (slow motion, accelerations near zero) "
+            f"{worst}. The displacements at length scale {length_scale:g} alone exceed a limit; only a "
+            "smaller length scale helps"
+        )
+
+    def sim_of(T: float) -> Similitude:
+        return Similitude(length_scale=length_scale, time_scale=T)
+
+    feas = _feasibility(motion, model, limits, home, sim_of, rate_hz, ramp, ik_cond_max)
+    lo, hi = scale_range
+    grid = hi / 10.0 ** np.arange(0, int(round(math.log10(hi / lo))) + 1)
+    return _search("time_scale", feas, grid, rule, tol, none_feasible, phi=lambda T: 1.0 / T**2)

@@ -1,0 +1,198 @@
+"""How faithfully a motion was reproduced: response spectra, fidelity figures, displacement comparison.
+
+Pure functions on numpy arrays, SI units throughout.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+from scipy import signal
+
+from capaman_opt.errors import InputError
+from capaman_opt.quake.series import FloatArray, as_series, check_dt, is_real, pearson, rms
+
+
+def _check_damping(damping: Any) -> float:
+    if not is_real(damping) or not math.isfinite(damping) or not 0 <= damping < 1:
+        raise InputError(f"damping: must be a ratio 0 <= damping < 1, got {damping!r}")
+    return float(damping)
+
+
+def response_spectrum(accel: ArrayLike, dt: float, periods: ArrayLike, damping: float = 0.05) -> FloatArray:
+    """Pseudo-spectral acceleration Sa(T) = w^2 max|u| of a linear SDOF oscillator.
+
+    Solves ``u'' + 2 z w u' + w^2 u = -a(t)`` from rest with the exact recurrence for
+    an input linear between samples (Nigam & Jennings 1969):
+    ``x[k+1] = Phi x[k] + B [a[k], a[k+1]]``, ``x = (u, u')``. For each period the
+    recurrence is a second-order IIR filter, run with ``scipy.signal.lfilter`` (loop
+    over periods only). The peak is taken at the samples, so for periods below about
+    10 dt it can be slightly low.
+
+    Parameters
+    ----------
+    accel : array_like, shape (n,)
+        Ground acceleration in m/s^2.
+    dt : float
+        Sample step in s.
+    periods : array_like, shape (p,)
+        Oscillator periods in s, >= 0; a period of 0 returns the PGA (rigid oscillator).
+    damping : float
+        Damping ratio z, 0 <= z < 1. Default 0.05.
+
+    Returns
+    -------
+    ndarray, shape (p,)
+        Sa in m/s^2.
+    """
+    a = as_series(accel, "accel")
+    dt = check_dt(dt)
+    z = _check_damping(damping)
+    per = np.atleast_1d(np.asarray(periods, dtype=float))
+    if per.ndim != 1 or per.size == 0 or not np.all(np.isfinite(per)) or np.any(per < 0):
+        raise InputError("periods: must be a non-empty 1-D array of finite periods >= 0 s")
+    out = np.empty(per.size)
+    rigid = per == 0
+    out[rigid] = np.max(np.abs(a))
+    if np.all(rigid):
+        return out
+
+    w = 2.0 * np.pi / per[~rigid]
+    wd = w * math.sqrt(1.0 - z * z)
+    ex = np.exp(-z * w * dt)
+    c = np.cos(wd * dt)
+    s = np.sin(wd * dt)
+    r = z / math.sqrt(1.0 - z * z)
+    # Free response over one step, Phi = expm(F dt), F = [[0, 1], [-w^2, -2 z w]].
+    p11 = ex * (c + r * s)
+    p12 = ex * s / wd
+    p21 = -ex * w * s / math.sqrt(1.0 - z * z)
+    p22 = ex * (c - r * s)
+    # Forced part. For a(t) = a_k + q (t - t_k), the particular solution is
+    # u_p = -a(t)/w^2 + 2 z q / w^3, v_p = -q / w^2; so x[k+1] = Phi (x[k] - xp(t_k))
+    # + xp(t_k+1), i.e. B = Q - Phi P with xp(t_k) = P [a_k, a_k+1], xp(t_k+1) = Q [...].
+    w2 = w * w
+    g = 2.0 * z / (w2 * w * dt)
+    h = 1.0 / (w2 * dt)
+    P = np.array([[-1.0 / w2 - g, g], [h, -h]])  # shape (2, 2, p)
+    Q = np.array([[-g, g - 1.0 / w2], [h, -h]])
+    Phi = np.array([[p11, p12], [p21, p22]])
+    B = Q - np.einsum("ijp,jkp->ikp", Phi, P)
+
+    a_prev, a_next = a[:-1], a[1:]
+    for i, idx in enumerate(np.flatnonzero(~rigid)):
+        # e[k] = B [a[k-1], a[k]] drives x[k] = Phi x[k-1] + e[k]; x[0] = 0 (at rest).
+        e1 = np.concatenate([[0.0], B[0, 0, i] * a_prev + B[0, 1, i] * a_next])
+        e2 = np.concatenate([[0.0], B[1, 0, i] * a_prev + B[1, 1, i] * a_next])
+        # u = [(1 - p22 z^-1) e1 + p12 z^-1 e2] / det(I - Phi z^-1)
+        num = e1.copy()
+        num[1:] += -p22[i] * e1[:-1] + p12[i] * e2[:-1]
+        den = [1.0, -(p11[i] + p22[i]), p11[i] * p22[i] - p12[i] * p21[i]]
+        u = signal.lfilter([1.0], den, num)
+        out[idx] = w2[i] * np.max(np.abs(u))
+    return out
+
+
+def _default_periods(dt: float, n: int) -> FloatArray:
+    """30 log-spaced periods from max(0.05 s, 10 dt) to min(4 s, duration / 4)."""
+    lo = max(0.05, 10.0 * dt)
+    hi = min(4.0, n * dt / 4.0)
+    if hi <= lo:
+        return np.array([lo])
+    return np.geomspace(lo, hi, 30)
+
+
+def fidelity(
+    target_accel: ArrayLike,
+    achieved_accel: ArrayLike,
+    dt: float,
+    periods: ArrayLike | None = None,
+    damping: float = 0.05,
+) -> dict[str, Any]:
+    """Shake-table fidelity measures of an achieved acceleration against its target.
+
+    Parameters
+    ----------
+    target_accel, achieved_accel : array_like, shape (n,)
+        Acceleration histories in m/s^2 on the same grid.
+    dt : float
+        Sample step in s.
+    periods : array_like, optional
+        Periods (s) of the spectrum comparison; default 30 log-spaced periods from
+        max(0.05 s, 10 dt) to min(4 s, duration / 4).
+    damping : float
+        Damping ratio of the spectra. Default 0.05.
+
+    Returns
+    -------
+    dict
+        ``pga_ratio`` (max|achieved| / max|target|), ``rms_error`` (RMS of the
+        difference, m/s^2), ``rms_error_rel`` (divided by the RMS of the target),
+        ``correlation`` (Pearson; NaN if a history is constant) and
+        ``spectrum_ratio``: ``{"periods_s", "target_Sa", "achieved_Sa" (m/s^2),
+        "ratio_mean", "ratio_min", "ratio_max", "damping"}`` of achieved / target Sa.
+    """
+    tgt = as_series(target_accel, "target_accel")
+    ach = as_series(achieved_accel, "achieved_accel")
+    if tgt.size != ach.size:
+        raise InputError(f"achieved_accel: has {ach.size} samples but target_accel has {tgt.size}")
+    dt = check_dt(dt)
+    pga_t = float(np.max(np.abs(tgt)))
+    if pga_t == 0.0:
+        raise InputError("target_accel: is zero everywhere; relative measures are undefined")
+    per = _default_periods(dt, tgt.size) if periods is None else np.asarray(periods, float)
+    sa_t = response_spectrum(tgt, dt, per, damping)
+    sa_a = response_spectrum(ach, dt, per, damping)
+    ratio = sa_a / sa_t
+    diff_rms = rms(ach - tgt)
+    return {
+        "pga_ratio": float(np.max(np.abs(ach))) / pga_t,
+        "rms_error": diff_rms,
+        "rms_error_rel": diff_rms / rms(tgt),
+        "correlation": pearson(tgt, ach),
+        "spectrum_ratio": {
+            "periods_s": np.atleast_1d(per).tolist(),
+            "target_Sa": sa_t.tolist(),
+            "achieved_Sa": sa_a.tolist(),
+            "ratio_mean": float(np.mean(ratio)),
+            "ratio_min": float(np.min(ratio)),
+            "ratio_max": float(np.max(ratio)),
+            "damping": float(damping),
+        },
+    }
+
+
+def compare_displacement(d1: ArrayLike, d2: ArrayLike) -> dict[str, float]:
+    """Compare two displacement histories on the same grid (e.g. ours vs PEER's).
+
+    Parameters
+    ----------
+    d1, d2 : array_like, shape (n,)
+        Displacements in the same unit (d2 is the reference).
+
+    Returns
+    -------
+    dict
+        ``peak_1``, ``peak_2`` (max absolute values), ``peak_ratio`` (peak_1 / peak_2),
+        ``rms_diff`` (RMS of d1 - d2, same unit), ``rms_diff_rel`` (divided by the RMS
+        of d2) and ``correlation`` (Pearson; NaN if a history is constant).
+    """
+    x = as_series(d1, "d1")
+    y = as_series(d2, "d2")
+    if x.size != y.size:
+        raise InputError(f"d2: has {y.size} samples but d1 has {x.size}")
+    p1 = float(np.max(np.abs(x)))
+    p2 = float(np.max(np.abs(y)))
+    rms2 = rms(y)
+    diff = rms(x - y)
+    return {
+        "peak_1": p1,
+        "peak_2": p2,
+        "peak_ratio": p1 / p2 if p2 > 0 else float("nan"),
+        "rms_diff": diff,
+        "rms_diff_rel": diff / rms2 if rms2 > 0 else float("nan"),
+        "correlation": pearson(x, y),
+    }
