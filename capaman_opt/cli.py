@@ -16,7 +16,7 @@ import sys
 from capaman_opt import __version__
 from capaman_opt.errors import CapamanError
 
-VERBS = ("simulate", "optimise", "quake", "bench")
+VERBS = ("simulate", "optimise", "quake", "bench", "playback")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,243 @@
+"""``capaman-opt playback [TABLE.csv] [--problem P.toml] [--out DIR]``: play a crank table through the drives.
+
+Parse (problem, ``[playback]``/``[drive]``, the table) -> ``playback.play`` -> write
+``DIR/playback.json``, ``DIR/played.csv`` and ``DIR/playback.png`` (and, with
+``--compare-feedforward``, ``DIR/feedforward.png``). The table is TABLE, else the
+problem's ``[playback] table``, else its ``[motion]`` sampled at ``[export] rate_hz``
+(the table ``simulate`` would write). Default DIR: ``results/playback_<name>/``.
+Exit 0, 2 (bad input), 3 (the played motion breaks a limit, passes ``max_error_deg``,
+diverges, or the loop is unstable at the servo period).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from capaman_opt.errors import InfeasibleError, InputError
+from capaman_opt.io import export, playback_problem, problem_file
+from capaman_opt.limits import Limits
+from capaman_opt.model.model import Model
+from capaman_opt.playback import CrankTable, PlaybackResult, PlaybackSettings, play
+from capaman_opt.playback.run import table_from_motion
+
+from . import out_dir
+
+_GENERIC_STEMS = ("trajectory", "crank_table", "played")
+_MAX_SPANS = 200  # saturated spans listed in playback.json (their total time is always exact)
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    """Declare the verb's options."""
+    p = sub.add_parser("playback", help="play a crank table through PID drives with feed-forward: tracking error")
+    p.add_argument("table", nargs="?", metavar="TABLE.csv",
+                   help="crank table (default: [playback] table, else the problem's [motion])")  # fmt: skip
+    p.add_argument("--problem", metavar="P.toml", help="problem file: [robot], [limits], [playback], [drive], ...")
+    p.add_argument("--out", metavar="DIR", help="output folder (default: results/playback_<name>/)")
+    p.add_argument("--servo-period", type=float, metavar="S", help="servo period in s (default: [playback])")
+    p.add_argument("--feedforward", choices=("on", "off"), help="override [playback] feedforward")
+    p.add_argument("--mass-error", type=float, metavar="E", help="plant mass error, e.g. 0.2 (default: [playback])")
+    p.add_argument("--compare-feedforward", action="store_true",
+                   help="also play with the opposite feed-forward setting; writes feedforward.png")  # fmt: skip
+    p.set_defaults(func=run)
+
+
+def _overrides(st: PlaybackSettings, args: argparse.Namespace) -> PlaybackSettings:
+    for flag, key, value in (
+        ("--servo-period", "servo_period_s", args.servo_period),
+        ("--feedforward", "feedforward", None if args.feedforward is None else args.feedforward == "on"),
+        ("--mass-error", "mass_error", args.mass_error),
+    ):
+        if value is None:
+            continue
+        try:
+            st = replace(st, **{key: value})
+        except InputError as e:
+            raise InputError(f"{flag}: {str(e).split(': ', 1)[-1]}") from None
+    return st
+
+
+def _table(
+    args: argparse.Namespace, problem: problem_file.Problem | None, named: Path | None, model: Model
+) -> CrankTable:
+    if args.table:
+        return playback_problem.read_table(args.table)
+    if named is not None:
+        return playback_problem.read_table(named)
+    if problem is not None and problem.motion is not None:
+        if problem.motion_options.get("optimise_times"):
+            raise problem.source.error("motion", "times_s", 'the times are to be optimised ("optimise"): run '
+                                       "capaman-opt optimise first and play its crank_table.csv")  # fmt: skip
+        return table_from_motion(problem.motion, model, problem.export.rate_hz,
+                                 source=f"{problem.source.label} [motion]")  # fmt: skip
+    where = f"{problem.source.label}: " if problem is not None else ""
+    raise InputError(f"{where}no crank table to play: give TABLE.csv, [playback] table, or a [motion] table")
+
+
+def _name(args: argparse.Namespace, problem: problem_file.Problem | None) -> str:
+    if problem is not None:
+        return problem.name
+    p = Path(args.table)
+    return p.parent.name if p.stem in _GENERIC_STEMS and p.parent.name else p.stem
+
+
+def _limits(problem: problem_file.Problem | None) -> tuple[Limits, str]:
+    """The problem's ``[limits]``, or the package's defaults (those of ``quake``) when it has none."""
+    if problem is not None and problem.limits is not None:
+        return problem.limits, "problem"
+    from capaman_opt.quake import DEFAULT_LIMITS
+
+    return DEFAULT_LIMITS, "defaults (no [limits] table)"
+
+
+class _Progress:
+    """One line on stderr for long playbacks (updated in place on a terminal, by quarters otherwise)."""
+
+    def __init__(self) -> None:
+        self.tty = sys.stderr.isatty()
+        self.shown = 0
+        self.quarter = 0
+
+    def __call__(self, done: int, n: int) -> None:
+        if n < 10000:
+            return
+        if self.tty:
+            print(f"\r  playing: {done}/{n} servo ticks ({100 * done / n:.0f} %)", end="", file=sys.stderr, flush=True)
+            self.shown = 1
+        elif done * 4 // n > self.quarter:
+            self.quarter = done * 4 // n
+            print(f"  playing: {done}/{n} servo ticks ({100 * done / n:.0f} %)", file=sys.stderr, flush=True)
+
+    def close(self) -> None:
+        if self.shown:
+            print(file=sys.stderr)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Parse -> play -> write; returns 0 (raises for exit 2 or 3)."""
+    problem = problem_file.load(Path(args.problem)) if args.problem else None
+    settings, named = playback_problem.read_settings(problem)
+    settings = _overrides(settings, args)
+    model = Model(problem.robot, problem.payload, problem.load) if problem is not None else Model()
+    table = _table(args, problem, named, model)
+    limits, limits_from = _limits(problem)
+    line = _Progress()
+    try:
+        res = play(table, model, settings, limits, progress=line)
+        other = play(table, model, replace(settings, feedforward=not settings.feedforward), limits, progress=line) \
+            if args.compare_feedforward else None  # fmt: skip
+    finally:
+        line.close()
+    name = _name(args, problem)
+    d = out_dir(args.out, f"playback_{name}")
+    # Render the figures before writing anything: a plotting failure then leaves DIR untouched.
+    from capaman_opt.plots import playback as plots
+
+    files = ["playback.json", "played.csv", "playback.png"]
+    export.save_figure(d / "playback.png", lambda: plots.playback_figure(res, f"{name}: playback of {table.source}"))
+    if other is not None:
+        on, off = (res, other) if res.settings.feedforward else (other, res)
+        export.save_figure(d / "feedforward.png", lambda: plots.feedforward_figure(on, off, f"{name}: feed-forward"))
+        files.append("feedforward.png")
+    export.write_csv(d / "played.csv", played_columns(res), blank_nan=("t_record_s",))
+    export.write_json(d / "playback.json", record(res, table, problem, other) | {"limits_from": limits_from})
+    _print(name, res, other, d, files)
+    if not res.ok:
+        more = len(res.message) - 1
+        raise InfeasibleError(
+            res.message[0] + (f" (and {more} more findings above and in playback.json)" if more else "")
+        )
+    return 0
+
+
+def played_columns(res: PlaybackResult) -> dict[str, np.ndarray]:
+    """The simulate columns of the played motion (its torques: the plant's inverse dynamics), then per crank
+    the reference angle, the error, the commanded, applied and feed-forward torques, the saturation flag, and
+    ``t_record_s`` for earthquake tables."""
+    cols = export.trajectory_columns(res.played)
+    deg = np.degrees
+    for k in range(3):
+        cols[f"alpha_ref{k + 1}_deg"] = deg(res.reference.alpha[:, k])
+    for k in range(3):
+        cols[f"err{k + 1}_deg"] = deg(res.error[:, k])
+    for name, arr in (("tau_cmd", res.record.u), ("tau_applied", res.record.u_applied), ("tau_ff", res.tau_ff)):
+        for k in range(3):
+            cols[f"{name}{k + 1}_Nm"] = arr[:, k]
+    for k in range(3):
+        cols[f"saturated{k + 1}"] = res.record.saturated[:, k].astype(float)
+    if res.t_record is not None:
+        cols["t_record_s"] = res.t_record
+    return cols
+
+
+def _summary(res: PlaybackResult) -> dict:
+    m = dict(res.metrics)
+    spans = m.pop("saturated_spans_s")
+    m["saturated_spans_s"] = spans[:_MAX_SPANS]
+    if len(spans) > _MAX_SPANS:
+        m["saturated_spans_listed"] = f"the first {_MAX_SPANS} of {len(spans)}"
+    return m
+
+
+def record(
+    res: PlaybackResult, table: CrankTable, problem: problem_file.Problem | None, other: PlaybackResult | None
+) -> dict:
+    """The JSON record of a playback: figures, settings as parsed and as used, limits, versions."""
+    st = res.settings
+    gains_from = "given" if st.gains_given else f"bandwidth_hz = {st.bandwidth_hz:g}"
+    out = {
+        "status": res.status,
+        "ok": res.ok,
+        "findings": res.message,
+        "warnings": res.warnings,
+        "table": {"file": table.source, "rows": int(table.t.size), "duration_s": float(table.t[-1] - table.t[0]),
+                  "kind": "quake" if table.is_quake else "crank", "torque_column": table.tau is not None},
+        "feedforward": st.feedforward,
+        **_summary(res),
+        "max_error_deg": st.max_error_deg,
+        "settings": st.to_dict(),
+        "gains_used": res.gains.to_dict() | {"from": gains_from},
+        "linear_loop": {"spectral_radius": res.linear.spectral_radius,
+                        "alpha_deg": np.degrees(res.reference.alpha[0]).tolist(),
+                        "effective_inertia_kgm2": np.diag(res.linear.M0).tolist()},
+        "limits": [c.to_dict() for c in res.checks],
+        "within_limits": all(c.ok for c in res.checks),
+        "table_check": res.table_check,
+        "stats": res.stats,
+        "problem": problem.to_dict() if problem is not None else None,
+        "versions": export.versions(),
+    }  # fmt: skip
+    if res.quake is not None:
+        out["quake"] = res.quake
+    if other is not None:
+        out["feedforward_comparison"] = {
+            "feedforward": other.settings.feedforward, "status": other.status, **_summary(other),
+        }  # fmt: skip
+    return out
+
+
+def _print(name: str, res: PlaybackResult, other: PlaybackResult | None, d: Path, files: list[str]) -> None:
+    st = res.settings
+    for r in (res, other):
+        if r is None:
+            continue
+        m = r.metrics
+        print(
+            f"{name}: feed-forward {'on' if r.settings.feedforward else 'off'}, T_s = {st.servo_period_s * 1e3:g} ms: "
+            f"peak error {m['peak_error_deg']:.4g} deg, RMS {m['rms_error_deg']:.4g} deg, platform "
+            f"{m['pose_error']['position_mm']['peak']:.4g} mm; saturated {m['saturated_s']:.4g} s"
+        )
+    if res.quake is not None:
+        for ax, f in res.quake.get("axes", {}).items():
+            sr = f["spectrum_ratio"]
+            print(f"  {ax}: PGA ratio {f['pga_ratio']:.4f}, correlation {f['correlation']:.5f}, Sa ratio "
+                  f"{sr['ratio_mean']:.4f} ({sr['ratio_min']:.4f} .. {sr['ratio_max']:.4f})")  # fmt: skip
+    for msg in res.warnings:
+        print(f"  warning: {msg}", file=sys.stderr)
+    for msg in res.message:
+        print(f"  {msg}", file=sys.stderr)
+    print(f"  wrote {d}/: {', '.join(files)}")

@@ -1,0 +1,229 @@
+"""The ``[playback]`` and ``[drive]`` tables of a problem file, and crank tables as playback reads them.
+
+``read_settings(problem)`` -> (PlaybackSettings, table path or None); every key is checked
+by ``Section`` (an unknown one is refused with the nearest valid name, errors carry
+file:line:key). ``read_table(path)`` reads any crank table the package writes (the
+columns of README "Outputs"; ``t_s`` and ``alpha{k}_deg`` are required, the torque
+columns and the rest are used when present, an empty field is "no value").
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+
+from capaman_opt.errors import InputError
+from capaman_opt.io.problem_file import CRANK_COLUMNS, Problem, Section
+from capaman_opt.playback.drives import DEFAULT_OMEGA_EPS, Drive, Friction, PlaybackSettings
+from capaman_opt.playback.run import CrankTable
+
+PLAYBACK_KEYS = (
+    "table", "kp", "ki", "kd", "bandwidth_hz", "feedforward", "servo_period_s", "torque_limit_Nm",
+    "encoder_counts", "delay", "friction", "mass_error", "payload_error_kg", "payload_error_com_m", "substeps",
+    "max_error_deg", "periods_s",
+)  # fmt: skip
+FRICTION_KEYS = ("coulomb_Nm", "viscous_Nms", "omega_eps_radps")
+DRIVE_KEYS = ("gear_ratio", "rotor_inertia_kgm2", "inertia_feedforward")
+TAU_COLUMNS = ("tau1_Nm", "tau2_Nm", "tau3_Nm")
+DEG = math.pi / 180.0
+
+
+def read_settings(problem: Problem | None) -> tuple[PlaybackSettings, Path | None]:
+    """The playback settings of a problem (defaults without one) and the table it names.
+
+    Parameters
+    ----------
+    problem : a parsed problem file, or None for every default.
+
+    Returns
+    -------
+    (settings, table) with ``table`` the ``[playback] table`` path resolved against the
+    problem file's folder, or None. Raises InputError naming file:line, table and key.
+    """
+    if problem is None:
+        return PlaybackSettings(), None
+    sec = problem.section("playback")
+    sec.expect(PLAYBACK_KEYS)
+    kw: dict = {}
+    for key in ("kp", "ki", "kd"):
+        if key in sec:
+            v = sec.vec3(key)
+            if np.any(v < 0):
+                raise sec.error(key, f"expected gains >= 0, got {v.tolist()}")
+            kw[key] = tuple(float(x) for x in v)
+    if "bandwidth_hz" in sec:
+        if all(k in kw for k in ("kp", "ki", "kd")):
+            raise sec.error("bandwidth_hz", "unused: kp, ki and kd are all given (give the bandwidth or the gains)")
+        kw["bandwidth_hz"] = sec.number("bandwidth_hz", positive=True)
+    _numbers(sec, kw)
+    if "payload_error_com_m" in sec:
+        kw["payload_error_com_m"] = tuple(float(x) for x in sec.array("payload_error_com_m", shape=(3,)))
+    if "periods_s" in sec:
+        p = sec.array("periods_s", shape=(2,))
+        if not 0 < p[0] < p[1]:
+            raise sec.error("periods_s", f"expected [shortest, longest] with 0 < shortest < longest, got {p.tolist()}")
+        kw["periods_s"] = (float(p[0]), float(p[1]))
+    if "friction" in sec:
+        kw["friction"] = _friction(problem, sec)
+    table = sec.string("table", None)
+    sec.finish()
+    kw["drive"] = _drive(problem.section("drive"))
+    path = None
+    if table is not None:
+        base = problem.path.parent if problem.path else Path.cwd()
+        path = Path(table) if Path(table).is_absolute() else Path(os.path.normpath(base / table))
+    try:
+        return PlaybackSettings(**kw), path
+    except InputError as e:  # a check the getters did not make: point at the key the message names
+        msg = str(e)
+        key = msg.split("] ", 1)[1].split(":", 1)[0].split(" ")[0] if msg.startswith("[") else None
+        raise sec.error(key, msg.split(": ", 1)[-1]) from None
+
+
+def _numbers(sec: Section, kw: dict) -> None:
+    if "feedforward" in sec:
+        kw["feedforward"] = sec.boolean("feedforward")
+    if "delay" in sec:
+        kw["delay"] = sec.boolean("delay")
+    if "servo_period_s" in sec:
+        kw["servo_period_s"] = sec.number("servo_period_s", positive=True, hi=0.1)
+    if "torque_limit_Nm" in sec:
+        kw["torque_limit_Nm"] = sec.number("torque_limit_Nm", positive=True)
+    if "encoder_counts" in sec:
+        kw["encoder_counts"] = sec.number("encoder_counts", integer=True, lo=4)
+    if "mass_error" in sec:
+        v = sec.number("mass_error")
+        if v <= -1:
+            raise sec.error("mass_error", f"expected a relative error > -1 (0.2: the plant is 20 % heavier), got {v:g}")
+        kw["mass_error"] = v
+    if "payload_error_kg" in sec:
+        kw["payload_error_kg"] = sec.number("payload_error_kg", nonnegative=True)
+    if "substeps" in sec:
+        kw["substeps"] = sec.number("substeps", integer=True, lo=1, hi=1000)
+    if "max_error_deg" in sec:
+        kw["max_error_deg"] = sec.number("max_error_deg", positive=True)
+
+
+def _friction(problem: Problem, sec: Section) -> Friction:
+    raw = sec.raw("friction")
+    if not isinstance(raw, dict):
+        raise sec.error("friction", f"expected a table {{ coulomb_Nm = ..., viscous_Nms = ... }}, got {raw!r}")
+    # [playback.friction] as a sub-table or friction = { ... } inline: errors point at whichever line exists.
+    fsec = (
+        Section(problem.source, "playback.friction", raw)
+        if problem.source.line_of("playback.friction", None) is not None
+        else _InlineSection(sec, "friction", raw)
+    )
+    fsec.expect(FRICTION_KEYS)
+    coulomb = fsec.vec3("coulomb_Nm", [0.0, 0.0, 0.0])
+    viscous = fsec.vec3("viscous_Nms", [0.0, 0.0, 0.0])
+    for key, v in (("coulomb_Nm", coulomb), ("viscous_Nms", viscous)):
+        if np.any(v < 0):
+            raise fsec.error(key, f"expected values >= 0, got {v.tolist()}")
+    eps = fsec.number("omega_eps_radps", DEFAULT_OMEGA_EPS, positive=True)
+    fsec.finish()
+    return Friction(tuple(coulomb.tolist()), tuple(viscous.tolist()), float(eps))
+
+
+class _InlineSection(Section):
+    """An inline table (``friction = { ... }``): errors point at the line of its key in the parent table."""
+
+    def __init__(self, parent: Section, key: str, data: dict) -> None:
+        super().__init__(parent.src, f"{parent.name}.{key}", data)
+        self.parent, self.key = parent, key
+
+    def error(self, key: str | None, message: str) -> InputError:
+        return self.parent.error(self.key, f"{key}: {message}" if key else message)
+
+
+def _drive(sec: Section) -> Drive:
+    sec.expect(DRIVE_KEYS)
+    n = sec.vec3("gear_ratio", [1.0, 1.0, 1.0])
+    if np.any(n <= 0):
+        raise sec.error("gear_ratio", f"expected positive ratios, got {n.tolist()}")
+    jr = sec.vec3("rotor_inertia_kgm2", [0.0, 0.0, 0.0])
+    if np.any(jr < 0):
+        raise sec.error("rotor_inertia_kgm2", f"expected inertias >= 0 kg m^2, got {jr.tolist()}")
+    ff = sec.boolean("inertia_feedforward", True)
+    sec.finish()
+    return Drive(tuple(n.tolist()), tuple(jr.tolist()), bool(ff))
+
+
+def read_table(path: str | Path) -> CrankTable:
+    """Read a crank table CSV (simulate, optimise, quake outputs, or any CSV with the crank columns).
+
+    Parameters
+    ----------
+    path : the CSV file: ``t_s, alpha1_deg, alpha2_deg, alpha3_deg`` required; ``tau{k}_Nm``
+        (all three or none) and any other numeric column used when present.
+
+    Returns
+    -------
+    CrankTable in SI. Errors name the file and line (and the column).
+    """
+    p = Path(path)
+    try:
+        with open(p, newline="", encoding="utf-8") as fh:
+            rows = [(i, r) for i, r in enumerate(csv.reader(fh), 1) if r and not r[0].lstrip().startswith("#")]
+    except FileNotFoundError:
+        raise InputError(f"{p}: no such crank table") from None
+    except (OSError, csv.Error, UnicodeDecodeError) as e:
+        raise InputError(f"{p}: cannot read the crank table ({e})") from None
+    if not rows:
+        raise InputError(f"{p}: empty crank table")
+    hline, header = rows[0]
+    header = [h.strip() for h in header]
+    missing = [c for c in CRANK_COLUMNS if c not in header]
+    if missing:
+        raise InputError(f"{p}:{hline}: missing column(s) {', '.join(missing)}; expected {', '.join(CRANK_COLUMNS)}")
+    tau_present = [c for c in TAU_COLUMNS if c in header]
+    if tau_present and len(tau_present) < 3:
+        raise InputError(f"{p}:{hline}: torque columns {', '.join(tau_present)} without the others of "
+                         f"{', '.join(TAU_COLUMNS)}")  # fmt: skip
+    required = set(CRANK_COLUMNS) | set(tau_present)
+    data = _numbers_of(p, rows[1:], header, required)
+    if data.shape[0] < 4:
+        raise InputError(f"{p}: expected at least 4 data rows, got {data.shape[0]}")
+    col = {h: data[:, j] for j, h in enumerate(header)}
+    t = col["t_s"]
+    bad = np.flatnonzero(np.diff(t) <= 0)
+    if bad.size:
+        raise InputError(f"{p}:{rows[bad[0] + 2][0]}: t_s must increase ({t[bad[0] + 1]} after {t[bad[0]]})")
+    alpha = np.column_stack([col[c] for c in CRANK_COLUMNS[1:]]) * DEG
+    tau = np.column_stack([col[c] for c in TAU_COLUMNS]) if tau_present else None
+    extra = {h: v for h, v in col.items() if h not in required}
+    return CrankTable(t=t, alpha=alpha, tau=tau, columns=extra, source=str(p))
+
+
+def _numbers_of(p: Path, body: list[tuple[int, list[str]]], header: list[str], required: set[str]) -> np.ndarray:
+    """(rows, columns) floats, NaN for an empty field; errors name the line and column."""
+    for line, r in body:
+        if len(r) != len(header):
+            raise InputError(f"{p}:{line}: expected {len(header)} fields (as the header), got {len(r)}")
+    out = np.full((len(body), len(header)), np.nan)
+    for j, col in enumerate(zip(*(r for _, r in body), strict=True)):
+        try:
+            out[:, j] = np.array(col, dtype=float)  # numpy parses the strings: fast path, no empty field
+        except ValueError:
+            out[:, j] = [_field(p, body[i][0], header[j], v, header[j] in required) for i, v in enumerate(col)]
+        bad = np.flatnonzero(~np.isfinite(out[:, j]))
+        bad = [i for i in bad if col[i].strip()]  # a NaN from an empty field means "no value"; a typed one is refused
+        if bad:
+            raise InputError(f"{p}:{body[bad[0]][0]}: column {header[j]}: non-finite value {col[bad[0]]!r}")
+    return out
+
+
+def _field(p: Path, line: int, name: str, v: str, required: bool) -> float:
+    v = v.strip()
+    if not v:
+        if required:
+            raise InputError(f"{p}:{line}: column {name} is empty")
+        return math.nan
+    try:
+        return float(v)
+    except ValueError:
+        raise InputError(f"{p}:{line}: column {name}: expected a number, got {v!r}") from None

@@ -1,0 +1,448 @@
+"""Playback of a crank table through per-crank drives: the pure core (no files, no printing).
+
+``play(table, model, settings, limits)`` samples the table's reference at the servo
+ticks (its own interpolation: a C2 cubic spline of the angles, MODEL.md section 11),
+takes the feed-forward from the table's torque column (linear between rows), builds the
+plant (the model with the settings' mass errors, friction and drive inertia), checks
+that the linearised loop is stable at the servo period, plays the whole table through
+the closed loop (``loop``) and measures what came out: tracking errors per crank, the
+platform pose error, time at the torque limit, the limits of the played motion and, for
+earthquake tables, the reproduced platform acceleration against the table's target.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from capaman_opt.errors import InfeasibleError, InputError
+from capaman_opt.limits import LimitCheck, Limits, check
+from capaman_opt.model.forward import ForwardDynamics, forward_dynamics, stable_substeps
+from capaman_opt.model.model import Evaluation, Model
+from capaman_opt.motion import MotionLaw, Table, Trajectory
+from capaman_opt.playback.drives import Gains, PlaybackSettings, plant_parameters
+from capaman_opt.playback.linear import LinearLoop, closed_loop
+from capaman_opt.playback.loop import LoopParams, LoopRecord, run_loop, servo_loop
+
+NO_LIMIT = 1e30  # N m: "no saturation" inside the loop Function
+QUAKE_AXES = ("x", "y", "z")
+# The response-spectrum band of ``quake fit`` (its [quake.fit] periods_s default), record time (s).
+# Stated here because quake/fit is being split; it belongs in quake/defaults.py beside the other defaults.
+QUAKE_PERIODS_S = (0.05, 2.0)
+_AXIS_SHARE = 0.1  # an axis enters the quake comparison when its target PGA is >= 10 % of the largest
+
+
+@dataclass(frozen=True)
+class CrankTable:
+    """A crank table as the package writes it (simulate, optimise, quake), SI.
+
+    Attributes
+    ----------
+    t : (N,) times (s), increasing.
+    alpha : (N, 3) crank angles (rad).
+    tau : (N, 3) the table's torques (N m), or None when the table has no ``tau{k}_Nm``
+        (the model's inverse dynamics of the reference is then the feed-forward).
+    columns : other numeric columns by name, export units, NaN where a field is empty
+        (e.g. ``t_record_s``, ``xddot_mps2``).
+    source : where it came from, for messages.
+    """
+
+    t: np.ndarray
+    alpha: np.ndarray
+    tau: np.ndarray | None = None
+    columns: dict[str, np.ndarray] = field(default_factory=dict)
+    source: str = "table"
+
+    @property
+    def is_quake(self) -> bool:
+        """True for an earthquake table (it has a ``t_record_s`` column with values)."""
+        tr = self.columns.get("t_record_s")
+        return tr is not None and int(np.sum(np.isfinite(tr))) >= 4
+
+
+@dataclass
+class PlaybackResult:
+    """What a playback did and how well it tracked. Arrays (N, 3) at the servo ticks, SI.
+
+    Attributes
+    ----------
+    status : "ok", "limits_violated", "error_bound_exceeded" or "diverged".
+    message : one line per finding, in the user's terms.
+    t : (N,) tick times (s).
+    reference : the reference trajectory at the ticks (spline of the table).
+    tau_ff : feed-forward torque at the ticks (N m), whether applied or not.
+    record : the loop's record (state, command, applied torque, saturation).
+    played : the played motion evaluated by the plant's model (pose, strokes, torques).
+    error : alpha_ref - alpha (rad).
+    pose_error : (N, 6) played minus reference pose (m, rad).
+    gains : the PID gains used.
+    linear : the loop linearised at the first pose (spectral radius).
+    checks : limits of the played motion (torque = the applied command).
+    metrics : the summary figures (see ``metrics``), JSON-friendly.
+    quake : fidelity of the reproduced platform acceleration (earthquake tables), or None.
+    stats : substeps, ticks, wall times.
+    torque_limit : the saturation (N m), or None.
+    settings : the settings played.
+    t_record : (N,) record time at the ticks for earthquake tables (NaN on the return ramp).
+    table_check : agreement of the table's angles with its own acceleration column.
+    warnings : findings that do not fail the playback (e.g. a table whose columns disagree).
+    """
+
+    status: str
+    message: list[str]
+    t: np.ndarray
+    reference: Trajectory
+    tau_ff: np.ndarray
+    record: LoopRecord
+    played: Evaluation
+    error: np.ndarray
+    pose_error: np.ndarray
+    gains: Gains
+    linear: LinearLoop
+    checks: list[LimitCheck]
+    metrics: dict
+    quake: dict | None
+    stats: dict
+    torque_limit: float | None
+    settings: PlaybackSettings
+    t_record: np.ndarray | None = None
+    table_check: dict = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        """True when the played motion kept every limit, the error bound and did not diverge."""
+        return self.status == "ok"
+
+
+def table_from_motion(motion: MotionLaw, model: Model, rate_hz: float, source: str = "[motion]") -> CrankTable:
+    """The crank table a motion law gives at ``rate_hz`` (what ``simulate`` exports): angles and model torques.
+
+    Raises InputError naming the waypoint or table row the model cannot reach.
+    """
+    model.require_reachable(motion.key_angles(), motion.key_labels())
+    n = max(4, int(round(motion.duration * rate_hz)) + 1)
+    tr = motion.sample(motion.t_start + np.linspace(0.0, motion.duration, n))
+    return CrankTable(tr.t, tr.alpha, model.torques(tr.alpha, tr.alpha_dot, tr.alpha_ddot), source=source)
+
+
+def tick_times(table: CrankTable, period: float) -> np.ndarray:
+    """Servo ticks t_j = t_0 + j T_s covering the table (the last one at or before its end)."""
+    n = int(math.floor((table.t[-1] - table.t[0]) / period + 1e-9)) + 1
+    if n < 2:
+        raise InputError(
+            f"{table.source}: the table lasts {table.t[-1] - table.t[0]:.6g} s, less than one servo period "
+            f"({period:g} s)"
+        )
+    return table.t[0] + period * np.arange(n)
+
+
+def _feedforward(table: CrankTable, model: Model, t: np.ndarray, ref: Trajectory) -> np.ndarray:
+    """The table's torque at the ticks (linear between rows), or the model's torque of the reference."""
+    if table.tau is None:
+        return model.torques(ref.alpha, ref.alpha_dot, ref.alpha_ddot)
+    return np.column_stack([np.interp(t, table.t, table.tau[:, k]) for k in range(3)])
+
+
+def play(
+    table: CrankTable,
+    model: Model,
+    settings: PlaybackSettings,
+    limits: Limits | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> PlaybackResult:
+    """Play a crank table through the drives and measure the tracking.
+
+    Parameters
+    ----------
+    table : the crank table (reference angles and torque column).
+    model : the model that computed the table's torques (the plant is this model with the
+        settings' mass errors, friction and drive inertia).
+    settings : drives and plant.
+    limits : limits of the played motion; its ``torque`` is the saturation unless the
+        settings give ``torque_limit_Nm``.
+    progress : called with (ticks done, ticks) during the loop.
+
+    Returns
+    -------
+    PlaybackResult. Raises InfeasibleError when the linearised loop is unstable at the
+    servo period (nothing to play), InputError for a table the model cannot reach.
+    """
+    t_start = time.perf_counter()
+    st = settings
+    t = tick_times(table, st.servo_period_s)
+    law = Table(table.t, table.alpha, source=table.source)
+    ref = law.sample(t)
+    tcheck, warnings = table_consistency(table, law)
+    model.require_reachable(table.alpha, [f"row at t = {x:.6g} s" for x in table.t], table=table.source)
+    tau_table = _feedforward(table, model, t, ref)
+    s = _setup(model, st, ref, tau_table, limits)
+    t_built = time.perf_counter()
+    loop = servo_loop(s.fd, s.substeps)
+    z0 = loop.initial_state(ref.alpha[0], ref.alpha_dot[0], ref.alpha[0], s.ff[0], s.prm)
+    rec = run_loop(loop, z0, ref.alpha, s.ff, s.prm, progress)
+    t_loop = time.perf_counter()
+    n = _valid_prefix(s.plant, rec)
+    findings: list[str] = []
+    if n < len(t):
+        findings.append(
+            f"the played motion diverged: the plant left the reachable set at t = {t[n]:.6g} s "
+            f"(tick {n + 1} of {len(t)}); the figures cover the {n} ticks before"
+        )
+        rec = _truncate(rec, n)
+    if n < 2:
+        raise InfeasibleError(findings[0])
+    tt, ref_n = t[:n], _truncate_traj(ref, n)
+    played = s.plant.evaluate(Trajectory(tt, rec.alpha, rec.alpha_dot, rec.alpha_ddot))
+    error = ref_n.alpha - rec.alpha
+    pose_err = played.pose - model.direct(ref_n.alpha)["pose"]
+    checks = _played_checks(played, rec, limits, s.limit)
+    metrics = metrics_of(tt, error, pose_err, rec, st.servo_period_s, s.limit)
+    status = _verdict(checks, metrics, st, findings)
+    stats = {
+        "ticks": int(len(t)), "ticks_played": int(n), "substeps": int(s.substeps), "build_s": t_built - t_start,
+        "loop_s": t_loop - t_built, "total_s": time.perf_counter() - t_start,
+    }  # fmt: skip
+    return PlaybackResult(
+        status=status, message=findings, t=tt, reference=ref_n, tau_ff=tau_table[:n], record=rec, played=played,
+        error=error, pose_error=pose_err, gains=s.gains, linear=s.linear, checks=checks, metrics=metrics,
+        quake=quake_fidelity(table, tt, played, st) if table.is_quake else None, stats=stats, torque_limit=s.limit,
+        settings=st, t_record=_record_time(table, tt) if table.is_quake else None, table_check=tcheck,
+        warnings=warnings,
+    )  # fmt: skip
+
+
+@dataclass(frozen=True)
+class _Setup:
+    plant: Model
+    fd: ForwardDynamics
+    gains: Gains
+    linear: LinearLoop
+    limit: float | None
+    ff: np.ndarray
+    substeps: int
+    prm: LoopParams
+
+
+def _setup(model: Model, st: PlaybackSettings, ref: Trajectory, tau_table: np.ndarray, limits: Limits | None) -> _Setup:
+    """The plant, its gains and loop parameters; refuses a loop that is unstable at the servo period."""
+    robot, payload = plant_parameters(model.robot, model.payload, st)
+    plant = model if robot is model.robot and payload is model.payload else Model(robot, payload, model.load)
+    fd = forward_dynamics(plant, st.drive.reflected_inertia)
+    inertia = np.diag(np.array(fd.mass(ref.alpha[0])))
+    gains = st.gains(inertia)
+    fr = st.friction
+    slope = np.asarray(fr.viscous_Nms) + np.asarray(fr.coulomb_Nm) / fr.omega_eps_radps
+    lin = closed_loop(fd, ref.alpha[0], gains, st.servo_period_s, st.delay, damping=slope)
+    if not lin.spectral_radius < 1.0:
+        raise InfeasibleError(
+            f"the drive loop is unstable at servo_period_s = {st.servo_period_s:g} s"
+            f"{' with a one-period delay' if st.delay else ''}: linearised at the first pose it has spectral radius "
+            f"{lin.spectral_radius:.4f} (>= 1); lower bandwidth_hz (now {st.bandwidth_hz:g} Hz) or kd, or shorten "
+            "the servo period"
+        )
+    limit = st.torque_limit_Nm if st.torque_limit_Nm is not None else (limits.torque if limits else None)
+    # The drive knows its own rotor: n^2 J_r alpha_ddot_ref joins the table's torque (when inertia_feedforward).
+    ff = tau_table + (st.drive.reflected_inertia * ref.alpha_ddot if st.drive.inertia_feedforward else 0.0)
+    k = st.substeps or stable_substeps(st.servo_period_s, inertia, fr.coulomb_Nm, fr.viscous_Nms, fr.omega_eps_radps)
+    prm = LoopParams(
+        kp=gains.kp, ki=gains.ki, kd=gains.kd, feedforward=st.feedforward,
+        tau_max=np.full(3, NO_LIMIT if limit is None else limit), encoder_step=st.encoder_step, delay=st.delay,
+        period=st.servo_period_s, c_v=np.asarray(fr.viscous_Nms), c_c=np.asarray(fr.coulomb_Nm),
+        omega_eps=fr.omega_eps_radps,
+    )  # fmt: skip
+    return _Setup(plant, fd, gains, lin, limit, ff, k, prm)
+
+
+def _verdict(checks: list[LimitCheck], metrics: dict, st: PlaybackSettings, findings: list[str]) -> str:
+    """The status of a playback; appends a sentence per finding to ``findings``."""
+    status = "diverged" if findings else "ok"
+    for c in checks:
+        if not c.ok:
+            findings.append(
+                f"{c.label} breaks its limit: {c.peak:.6g} {c.unit} against {c.limit:.6g} {c.unit} at t = {c.t_s:.6g} s"
+            )
+            status = "limits_violated" if status == "ok" else status
+    if st.max_error_deg is not None and metrics["peak_error_deg"] > st.max_error_deg:
+        pc = max(metrics["per_crank"], key=lambda d: d["peak_error_deg"])
+        findings.append(
+            f"tracking error of crank {pc['crank']} reaches {pc['peak_error_deg']:.4g} deg at "
+            f"t = {pc['t_peak_s']:.6g} s, over max_error_deg = {st.max_error_deg:g} deg"
+        )
+        status = "error_bound_exceeded" if status == "ok" else status
+    return status
+
+
+# RMS disagreement of a table's angles and acceleration column, relative to its peak, worth a warning. An
+# optimise table whose acceleration switches (bang-bang) has 4.8 % (the spline cannot jump); the quake
+# check table resampled 200 Hz -> 1 kHz has 88 % (a ripple in its angles at the record's rhythm).
+_ACCEL_MISMATCH = 0.1
+
+
+def table_consistency(table: CrankTable, law: Table) -> tuple[dict, list[str]]:
+    """Does the spline through the table's angles have the table's own accelerations?
+
+    The drives follow the angles (their spline) while the feed-forward column was computed
+    with the table's acceleration column: where the two disagree, the loop sees torque
+    errors at the rows' rhythm. Returns the figures (deg/s^2) and a warning when the RMS
+    mismatch passes 10 % of the peak acceleration.
+    """
+    cols = [table.columns.get(f"alphaddot{k + 1}_degps2") for k in range(3)]
+    if any(c is None or not np.all(np.isfinite(c)) for c in cols):
+        return {"checked": False}, []
+    col = np.column_stack(cols)
+    spl = np.degrees(law.sample(table.t).alpha_ddot)
+    diff = np.abs(spl - col)
+    i, k = np.unravel_index(int(np.argmax(diff)), diff.shape)
+    peak = float(np.max(np.abs(col)))
+    rms = float(np.sqrt(np.mean(diff**2)))
+    rel = rms / peak if peak > 0 else 0.0
+    out = {"checked": True, "max_accel_mismatch_degps2": float(diff[i, k]), "t_s": float(table.t[i]),
+           "crank": int(k + 1), "peak_accel_degps2": peak, "rms_accel_mismatch_degps2": rms,
+           "rms_relative": rel}  # fmt: skip
+    if rel <= _ACCEL_MISMATCH:
+        return out, []
+    return out, [
+        f"the table's angles and its own acceleration column disagree: the spline through alpha{k + 1}_deg "
+        f"has {spl[i, k]:.4g} deg/s^2 at t = {table.t[i]:.6g} s where alphaddot{k + 1}_degps2 says {col[i, k]:.4g} "
+        f"(RMS mismatch {out['rms_accel_mismatch_degps2']:.3g} against a peak of {peak:.4g} deg/s^2); the drives "
+        "follow the angles, so the error and the platform acceleration carry that mismatch"
+    ]
+
+
+def _valid_prefix(plant: Model, rec: LoopRecord) -> int:
+    """Number of leading ticks where the played angles have a real pose (DK margin > 0)."""
+    if rec.ticks == 0:
+        return 0
+    with np.errstate(invalid="ignore"):
+        margin = np.min(plant.direct(rec.alpha)["margin"], axis=1)
+    bad = np.flatnonzero(~(margin > 0))
+    return int(bad[0]) if bad.size else rec.ticks
+
+
+def _truncate(rec: LoopRecord, n: int) -> LoopRecord:
+    return LoopRecord(rec.alpha[:n], rec.alpha_dot[:n], rec.alpha_ddot[:n], rec.u[:n], rec.u_applied[:n],
+                      rec.saturated[:n], n)  # fmt: skip
+
+
+def _truncate_traj(tr: Trajectory, n: int) -> Trajectory:
+    return Trajectory(tr.t[:n], tr.alpha[:n], tr.alpha_dot[:n], tr.alpha_ddot[:n])
+
+
+def _played_checks(played: Evaluation, rec: LoopRecord, limits: Limits | None, limit: float | None) -> list:
+    """Limits of the played motion; its torque is the applied command (the motor's torque).
+
+    The torque-rate and jerk limits are left out: a zero-order hold steps the torque and the
+    acceleration at every tick by construction.
+    """
+    if limits is None and limit is None:
+        return []
+    lim = replace(limits, torque_rate=None, jerk=None) if limits is not None else Limits(torque=limit)
+    if limit is not None and lim.torque != limit:
+        lim = replace(lim, torque=limit)
+    return check(replace(played, tau=rec.u_applied), lim)
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """[start, end) index runs where ``mask`` is true."""
+    d = np.diff(np.concatenate([[0], mask.astype(int), [0]]))
+    return list(zip(np.flatnonzero(d == 1).tolist(), np.flatnonzero(d == -1).tolist(), strict=True))
+
+
+def metrics_of(
+    t: np.ndarray, error: np.ndarray, pose_err: np.ndarray, rec: LoopRecord, period: float, limit: float | None
+) -> dict:
+    """The tracking figures of a playback, in the user's units (deg, mm, N m, s).
+
+    Returns
+    -------
+    dict with ``peak_error_deg`` and ``rms_error_deg`` (largest over cranks), ``per_crank``
+    (peak, its time, RMS, saturated time, peak command per crank), ``pose_error``
+    (position in mm: peak of the distance and per axis; orientation in deg: theta, phi,
+    psi), ``saturated_s`` (time any crank is at its limit) and ``saturated_spans_s``.
+    """
+    err = np.degrees(np.abs(error))
+    per = []
+    for k in range(3):
+        i = int(np.argmax(err[:, k]))
+        per.append({
+            "crank": k + 1, "peak_error_deg": float(err[i, k]), "t_peak_s": float(t[i]),
+            "rms_error_deg": float(np.sqrt(np.mean(err[:, k] ** 2))),
+            "saturated_s": float(np.sum(rec.saturated[:, k]) * period),
+            "peak_tau_cmd_Nm": float(np.max(np.abs(rec.u[:, k]))),
+        })  # fmt: skip
+    dist = np.linalg.norm(pose_err[:, :3], axis=1) * 1e3
+    i = int(np.argmax(dist))
+    ang = np.degrees(np.abs(pose_err[:, 3:]))
+    any_sat = np.any(rec.saturated, axis=1)
+    return {
+        "peak_error_deg": max(p["peak_error_deg"] for p in per),
+        "rms_error_deg": max(p["rms_error_deg"] for p in per),
+        "per_crank": per,
+        "pose_error": {
+            "position_mm": {
+                "peak": float(dist[i]),
+                "t_s": float(t[i]),
+                "rms": float(np.sqrt(np.mean(dist**2))),
+                **{f"{a}_peak": float(np.max(np.abs(pose_err[:, j])) * 1e3) for j, a in enumerate("xyz")},
+            },
+            "orientation_deg": {f"{a}_peak": float(np.max(ang[:, j])) for j, a in enumerate(("theta", "phi", "psi"))}
+            | {f"{a}_rms": float(np.sqrt(np.mean(ang[:, j] ** 2))) for j, a in enumerate(("theta", "phi", "psi"))},
+        },
+        "saturated_s": float(np.sum(any_sat) * period),
+        "saturated_spans_s": [[float(t[a]), float(t[b - 1] + period)] for a, b in _runs(any_sat)],
+        "torque_limit_Nm": limit,
+        "peak_tau_cmd_Nm": max(p["peak_tau_cmd_Nm"] for p in per),
+    }
+
+
+def _record_time(table: CrankTable, t: np.ndarray) -> np.ndarray:
+    """Record time at the ticks (s), NaN outside the rows that have one (e.g. the return ramp)."""
+    tr = table.columns["t_record_s"]
+    ok = np.isfinite(tr)
+    out = np.interp(t, table.t[ok], tr[ok])
+    out[(t < table.t[ok][0] - 1e-12) | (t > table.t[ok][-1] + 1e-12)] = np.nan
+    return out
+
+
+def quake_fidelity(table: CrankTable, t: np.ndarray, played: Evaluation, st: PlaybackSettings) -> dict:
+    """The played platform acceleration against the table's own (its target), as ``quake fit`` reports it.
+
+    The target is the table's ``xddot_mps2``, ``yddot_mps2``, ``zddot_mps2`` (linear between
+    rows) over the ticks that have a record time; the axes compared are those whose
+    target PGA is at least 10 % of the largest. Periods: ``periods_s`` in record time
+    (default: those of ``quake fit``), scaled by the table's time scale
+    (d t_s / d t_record_s).
+    """
+    from capaman_opt.quake import processing
+
+    t_rec = _record_time(table, t)
+    on = np.isfinite(t_rec)
+    trc = table.columns["t_record_s"]
+    ok = np.isfinite(trc)
+    time_scale = float((table.t[ok][-1] - table.t[ok][0]) / (trc[ok][-1] - trc[ok][0]))
+    lo, hi = st.periods_s if st.periods_s is not None else QUAKE_PERIODS_S
+    periods = np.geomspace(lo, hi, 30) * time_scale
+    out: dict = {"time_scale": time_scale, "samples": int(np.sum(on)), "dt_s": st.servo_period_s, "axes": {}}
+    targets = {}
+    for j, ax in enumerate(QUAKE_AXES):
+        col = table.columns.get(f"{ax}ddot_mps2")
+        if col is None:
+            continue
+        fin = np.isfinite(col)
+        targets[ax] = (j, np.interp(t[on], table.t[fin], col[fin]))
+    if not targets or int(np.sum(on)) < 4:
+        return out | {"note": "no platform-acceleration columns or record time to compare"}
+    pga = {ax: float(np.max(np.abs(v))) for ax, (_, v) in targets.items()}
+    top = max(pga.values())
+    for ax, (j, target) in targets.items():
+        if top == 0 or pga[ax] < _AXIS_SHARE * top:
+            continue
+        f = processing.fidelity(target, played.pose_ddot[on, j], st.servo_period_s, periods=periods)
+        played_pga = float(np.max(np.abs(played.pose_ddot[on, j])))
+        out["axes"][ax] = f | {"pga_target_mps2": pga[ax], "pga_played_mps2": played_pga}
+    return out
