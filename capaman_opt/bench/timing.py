@@ -50,22 +50,16 @@ def run(print_line: Callable[[str], None] = print, quick: bool = False) -> None:
     for n in sizes:
         for kind, dur in (("min_time", None), ("min_torque_squared", (1.0, 1.0))):
             pb = T.TimingProblem(path, lim, T.Objective(kind), duration=None if dur is None else 1.0, model=model)
+            method = T.PathMethod(pb, T.Transcription(grid_points=n))
             t0 = time.perf_counter()
-            run_ = T._PathRun(pb, T.Transcription(grid_points=n))
-            data = time.perf_counter() - t0
+            method.prepare()  # the grid and the path coefficients at its constraint points
             if kind == "min_torque_squared":
-                t0 = time.perf_counter()
-                run_.energy_coef()
-                data += time.perf_counter() - t0
-            base = T._base_schedule(path).scaled(1.0 if dur else 0.6)
-            bs = 1.0 / base.duration**2
-            b0 = base.b_of_sigma(run_.grid.sigma)
-            key_before = len(T._PATH_CACHE)
-            t0 = time.perf_counter()
-            nlp = T._build_path_nlp(run_.grid, kind, run_.flags, dur is not None, run_.tr.ipopt_options())
-            build = time.perf_counter() - t0 if len(T._PATH_CACHE) > key_before else nlp.build_s
-            sol = run_.solve(kind, dur, b0, bs, None, kind)
-            again = run_.solve(kind, dur, b0, bs, None, kind)  # cached solver, new call
+                method.energy_coefficients()
+            data = time.perf_counter() - t0
+            _, start = method.initial(1.0 if dur else 0.6)  # the paper's timing: the NLP's start and scale
+            sol = method.solve(kind, dur, start, None, kind)
+            again = method.solve(kind, dur, start, None, kind)  # cached solver, new call
+            build = sol.build_s  # the solver's construction, when it was first built
             res = (
                 f"T = {sol.schedule.duration:.6f} s" if kind == "min_time" else f"int tau^2 dt = {sol.f:.6f} N^2 m^2 s"
             )

@@ -27,11 +27,11 @@ from typing import TextIO
 from capaman_opt import timing
 from capaman_opt.errors import InfeasibleError, SolverError
 from capaman_opt.io import export, problem_file
+from capaman_opt.io.timing_problem import from_problem
 from capaman_opt.plots import timing as timing_plots
+from capaman_opt.timing import OBJECTIVE_UNITS as UNITS
 
 from . import out_dir
-
-UNITS = {"min_time": "s", "min_torque_squared": "N^2 m^2 s", "min_peak_torque": "N m", "weighted": ""}
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -121,7 +121,7 @@ def record(problem: problem_file.Problem, res: timing.TimingResult, rate_hz: flo
 def run(args: argparse.Namespace) -> int:
     """Parse -> solve -> print -> write; returns the exit code (raises for exit 3)."""
     problem = problem_file.load(Path(args.problem))
-    tp, tr = timing.from_problem(problem)
+    tp, tr = from_problem(problem)
     line = ProgressLine(sys.stderr)
     try:
         res = timing.solve(tp, tr, progress=line)

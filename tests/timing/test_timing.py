@@ -14,12 +14,12 @@ import math
 import numpy as np
 import pytest
 
+from capaman_opt import timing as T
 from capaman_opt.errors import InputError
 from capaman_opt.limits import Limits
 from capaman_opt.model import Model
 from capaman_opt.model.params import Robot
 from capaman_opt.motion import Cubic, Trajectory
-from capaman_opt.timing import _core as T
 
 DEG = math.pi / 180
 VERTICAL = np.radians([[60, 60, 60], [120, 120, 120], [60, 60, 60]])
@@ -307,13 +307,13 @@ def test_progress_reports_iterations(model: Model) -> None:
 def test_repeated_solves_reuse_the_built_solver(model: Model) -> None:
     pb = T.TimingProblem(T.LinearPath(VERTICAL), Limits(torque=1.5, speed=300 * DEG), model=model)
     T.solve(pb, T.Transcription(grid_points=64))
-    n = len(T._PATH_CACHE)
+    n = T.cache_info()["path"].builds
     r = T.solve(
         T.TimingProblem(T.LinearPath(VERTICAL), Limits(torque=1.3, speed=200 * DEG), model=model),
         T.Transcription(grid_points=64),
     )
     assert r.optimal
-    assert len(T._PATH_CACHE) == n  # other limit values: same structure, no new NLP
+    assert T.cache_info()["path"].builds == n  # other limit values: same structure, no new NLP
 
 
 def test_weighted_objective_trades_time_against_torque(model: Model) -> None:

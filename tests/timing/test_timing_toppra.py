@@ -16,9 +16,9 @@ import toppra
 import toppra.algorithm as algo
 import toppra.constraint as constraint
 
+from capaman_opt import timing as T
 from capaman_opt.limits import Limits
 from capaman_opt.model import Model
-from capaman_opt.timing import _core as T
 
 DEG = math.pi / 180
 toppra.setup_logging("WARNING")

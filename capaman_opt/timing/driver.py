@@ -1,0 +1,245 @@
+"""The one driver of both timing methods.
+
+geometry check -> initial timing (the paper's law, stretched to its least feasible
+duration when no duration is given) -> min-time (when the objective is time, or to test a
+given duration against the least feasible one) -> too short? -> main solve -> dense check
+-> tighten where the dense check finds an excess between grid points, and solve again
+(at most three rounds) -> the result, with status, message, binding limits and stats.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from capaman_opt.errors import InputError
+from capaman_opt.limits import LimitCheck, describe_violation, violations
+from capaman_opt.model.model import Evaluation
+from capaman_opt.timing.coefficients import least_feasible_duration, max_feasible_b, path_coefficients
+from capaman_opt.timing.constraints import binding_words, failure_words
+from capaman_opt.timing.cubic_method import CubicMethod
+from capaman_opt.timing.method import Method, Solution
+from capaman_opt.timing.path_method import PathMethod
+from capaman_opt.timing.problem import (
+    AnyProblem,
+    CubicTimesProblem,
+    Initial,
+    PhasePlane,
+    Progress,
+    Status,
+    TimingResult,
+    Transcription,
+    timing_limits,
+)
+from capaman_opt.timing.verify import dense
+
+REFINE_ROUNDS = 3
+
+
+def method_for(problem: AnyProblem, transcription: Transcription | None = None) -> Method:
+    """The method object that solves a problem: ``CubicMethod`` or ``PathMethod``."""
+    tr = transcription or Transcription()
+    return CubicMethod(problem, tr) if isinstance(problem, CubicTimesProblem) else PathMethod(problem, tr)
+
+
+def solve(
+    problem: AnyProblem,
+    transcription: Transcription | None = None,
+    progress: Progress | None = None,
+) -> TimingResult:
+    """Solve a timing problem.
+
+    Parameters
+    ----------
+    problem : a ``TimingProblem`` (path retiming) or a ``CubicTimesProblem``.
+    transcription : grid and solver settings (default ``Transcription()``).
+    progress : called at every IPOPT iteration with a dict ``phase``, ``iter``,
+        ``objective``, ``inf_pr`` (largest constraint violation).
+
+    Returns
+    -------
+    TimingResult; a failure is a status with a message, never an exception. Raises
+    InputError for malformed problems (e.g. an unreachable waypoint).
+    """
+    return run(method_for(problem, transcription), progress)
+
+
+class _Run:
+    """The state of one drive: the method, the initial timing and the statistics so far."""
+
+    def __init__(self, method: Method, progress: Progress | None) -> None:
+        self.m, self.progress = method, progress
+        self.pb, self.tr = method.problem, method.tr
+        self.kind = self.pb.objective.kind
+        self.t_min: float | None = None
+        self.initial: Initial | None = None
+        self.extra: dict[str, Any] = {}
+
+    def dense(self, sched) -> tuple[Evaluation, list[LimitCheck]]:
+        return dense(self.pb.model, sched, self.pb.limits, self.tr.dense_per_interval)
+
+
+def run(method: Method, progress: Progress | None = None) -> TimingResult:
+    """Drive a method from the checks to the result (see the module docstring)."""
+    r = _Run(method, progress)
+    pb = r.pb
+    reasons = method.reasons()
+    if reasons:
+        return _infeasible(reasons, r.kind, stats=method.precheck_stats())
+    start = _initial(r)
+    r.extra = method.extra()
+    target = pb.duration or pb.max_duration
+    main = None
+    if r.kind == "min_time" or (target is not None and timing_limits(pb.limits)):
+        mt = method.solve("min_time", None, start, progress, "least feasible duration")
+        r.extra.update(min_time_solve_s=mt.solve_s, min_time_iterations=mt.iterations)
+        if not mt.success or mt.schedule is None:
+            return _failed(r, mt)
+        r.t_min = mt.schedule.duration
+        too_short = _too_short(r)
+        if too_short is not None:
+            return too_short
+        main = mt if r.kind == "min_time" else None
+    dur = None
+    if main is None:
+        dur = (pb.duration, pb.duration) if pb.duration is not None else (
+            (0.0, pb.max_duration) if pb.max_duration is not None else None)  # fmt: skip
+        main = method.solve(r.kind, dur, start, progress, r.kind)
+        if not main.success and pb.duration is not None and r.t_min is not None:
+            # Retry from the least-time solution stretched to the duration (it meets the duration exactly).
+            again = method.stretched(mt, pb.duration)
+            if again is not None:
+                main = method.solve(r.kind, dur, again, progress, r.kind + " (retry)")
+        if not main.success or main.schedule is None:
+            return _failed(r, main)
+    main, ev, checks = _refine(r, main, dur)
+    r.extra.update(method.result_stats(main))
+    r.extra["tightened"] = {k: v for k, v in method.tight.items() if v != r.tr.tighten}
+    return _finish(r, main, ev, checks)
+
+
+def _initial(r: _Run) -> Any:
+    """The initial timing (kept for comparison) and the NLP's start from it."""
+    pb, m = r.pb, r.m
+    target = pb.duration or pb.max_duration
+    label = m.initial_label
+    if target is not None:
+        duration = target
+    else:
+        dmin = least_feasible_duration(pb.model, m.base_schedule(), pb.limits)
+        duration = dmin if dmin is not None else 1.0
+        if dmin is not None:
+            label += " stretched to its least feasible duration"
+    sched, start = m.initial(duration)
+    ev, checks = r.dense(sched)
+    r.initial = Initial(label, sched, ev, checks, pb.objective.value(ev))
+    return start
+
+
+def _too_short(r: _Run) -> TimingResult | None:
+    """The result when the given duration (bound) is below the least feasible one, else None."""
+    pb, t_min = r.pb, r.t_min
+    key, value = ("duration_s", pb.duration) if pb.duration is not None else ("max_duration_s", pb.max_duration)
+    if value is None or value >= t_min:
+        return None
+    return TimingResult(
+        Status.INFEASIBLE,
+        f"infeasible: [timing] {key} = {value:.6g} s is below the least feasible duration {t_min:.6g} s "
+        f"{r.m.too_short_words}",
+        r.kind, binding=[f"duration below the least feasible {t_min:.4g} s"], stats=r.extra, initial=r.initial,
+        min_duration=t_min,
+    )  # fmt: skip
+
+
+def _refine(r: _Run, sol: Solution, dur) -> tuple[Solution, Evaluation, list[LimitCheck]]:
+    """Dense-check a solution; where a limit is exceeded between grid points, tighten that
+    limit on the grid by the excess found and solve again (at most ``REFINE_ROUNDS`` times).
+
+    Returns the best solution with its dense evaluation and checks.
+    """
+    m = r.m
+    ev, checks = r.dense(sol.schedule)
+    for k in range(REFINE_ROUNDS):
+        over: dict[str, float] = {}
+        for c in checks:
+            if c.name in m.tight and c.margin_rel < 0:
+                over[c.name] = max(over.get(c.name, 0.0), -c.margin_rel)
+        if not over:
+            break
+        for fam, x in over.items():
+            m.tight[fam] += 1.5 * x + r.tr.tighten
+        new = m.solve(sol.kind, dur, m.restart(sol), r.progress, f"{sol.kind} (tightened {k + 1})")
+        if not new.success or new.schedule is None:
+            break
+        sol = new
+        ev, checks = r.dense(sol.schedule)
+    return sol, ev, checks
+
+
+def _infeasible(reasons: list[str], kind: str, **kw: Any) -> TimingResult:
+    shown = "; ".join(reasons[:3]) + (f"; and {len(reasons) - 3} more" if len(reasons) > 3 else "")
+    return TimingResult(Status.INFEASIBLE, "infeasible: " + shown, kind, binding=list(reasons), **kw)
+
+
+def _failed(r: _Run, sol: Solution) -> TimingResult:
+    """The result of a solve that did not converge: IPOPT's status and the worst rows at its last iterate."""
+    words = failure_words(sol, lambda info: r.m.describe_row(info, sol))
+    status = Status.INFEASIBLE if "Infeasible" in sol.return_status else Status.NOT_CONVERGED
+    msg = (
+        f"{'infeasible' if status is Status.INFEASIBLE else 'not converged'}: IPOPT stopped with "
+        f"{sol.return_status} after {sol.iterations} iterations ({sol.kind})"
+    )
+    if words:
+        msg += "; worst constraints at the last iterate: " + ", ".join(words)
+    res = TimingResult(
+        status, msg, r.kind, binding=words, stats=sol.stats(**r.extra), initial=r.initial, min_duration=r.t_min
+    )
+    if sol.schedule is not None:
+        try:
+            res.evaluation, res.checks = r.dense(sol.schedule)
+            res.schedule = sol.schedule
+            res.duration = sol.schedule.duration
+            res.objective_value = r.pb.objective.value(res.evaluation)
+        except InputError:
+            pass
+    return res
+
+
+def _finish(r: _Run, sol: Solution, ev: Evaluation, checks: list[LimitCheck]) -> TimingResult:
+    pb, sched = r.pb, sol.schedule
+    obj = pb.objective
+    value = obj.value(ev)
+    binding = binding_words(sol, r.m.binding_families, lambda fam, pts: r.m.place(fam, pts, sol))
+    bad = violations(checks)
+    if bad:
+        status = Status.LIMIT_VIOLATED
+        msg = "not optimal: the solver converged but the dense check fails: " + "; ".join(
+            describe_violation(c) for c in bad[:3]
+        )
+    else:
+        status = Status.OPTIMAL
+        msg = (
+            f"optimal: {obj.kind} = {value:.6g} {obj.unit}".rstrip()
+            + f", duration {sched.duration:.6g} s (IPOPT {sol.return_status}, {sol.iterations} iterations, "
+            f"{sol.solve_s:.3g} s)"
+        )
+    return TimingResult(
+        status, msg, obj.kind, binding=binding, objective_value=value, duration=sched.duration,
+        stats=sol.stats(**r.extra), checks=checks, evaluation=ev, schedule=sched, initial=r.initial,
+        phase=_phase(r, sched), min_duration=r.t_min,
+    )  # fmt: skip
+
+
+def _phase(r: _Run, sched) -> PhasePlane | None:
+    """The phase plane of a timing on a crank-space path (None for per-crank times)."""
+    path = r.m.path
+    if path is None:
+        return None
+    sig = np.union1d(np.linspace(0.0, 1.0, 801), path.waypoint_sigma)
+    coef = path_coefficients(r.pb.model, path, sig)
+    ini = r.initial
+    return PhasePlane(
+        sig, sched.b_of_sigma(sig), ini.schedule.b_of_sigma(sig) if ini else np.full_like(sig, np.nan),
+        max_feasible_b(coef, r.pb.limits), path.waypoint_sigma, path.note,
+    )  # fmt: skip
