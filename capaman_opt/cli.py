@@ -12,15 +12,28 @@ import argparse
 import importlib
 import logging
 import sys
+from collections.abc import Iterable
 
 from capaman_opt import __version__
 from capaman_opt.errors import CapamanError
 
-VERBS = ("simulate", "optimise", "quake", "bench", "playback")
+# verb -> its one-line help. A verb's module (and the heavy libraries it needs) is imported
+# only when that verb runs, so `capaman-opt --help` and `--version` start at once.
+VERBS = {
+    "simulate": "evaluate a crank motion: torques, pose, strokes, Fig. 4",
+    "optimise": "optimal timing of a crank motion under limits; writes a crank table",
+    "quake": "earthquake records on the table: feasibility check, best feasible fit",
+    "playback": "play a crank table through PID drives with feed-forward: tracking error",
+    "bench": "print throughput and solve-time figures, measured side by side",
+}
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The argument parser with every verb's sub-parser."""
+def build_parser(verbs: Iterable[str] | None = None) -> argparse.ArgumentParser:
+    """The argument parser; the verbs in ``verbs`` (default: all) get their full options.
+
+    The others are listed with their help line only (enough for ``--help``).
+    """
+    full = set(VERBS if verbs is None else verbs)
     parser = argparse.ArgumentParser(
         prog="capaman-opt",
         description="Plan CaPaMan crank motions: inverse dynamics, optimal timing, earthquake reproduction.",
@@ -30,14 +43,19 @@ def build_parser() -> argparse.ArgumentParser:
         "-v", "--verbose", action="store_true", help="log the solver steps (each IPOPT build and solve) to stderr"
     )
     sub = parser.add_subparsers(dest="verb", metavar="VERB")
-    for verb in VERBS:
-        importlib.import_module(f"capaman_opt.commands.{verb}").add_parser(sub)
+    for verb, help_line in VERBS.items():
+        if verb in full:
+            importlib.import_module(f"capaman_opt.commands.{verb}").add_parser(sub)
+        else:
+            sub.add_parser(verb, help=help_line)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the console script; returns the exit code."""
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    verb = next((a for a in argv if not a.startswith("-")), None)  # the global options take no values
+    parser = build_parser([verb] if verb in VERBS else [])
     args = parser.parse_args(argv)
     if args.verb is None:
         parser.print_help()

@@ -327,42 +327,28 @@ def sample_margins(
     One ``Margin`` per limit, crank and side, in the order of ``KINDS``.
     """
     t = np.asarray(t, float)
-    per: list[tuple[str, str, np.ndarray, float]] = []  # (name, side, (N, 3) or (N,) SI values, SI bound)
-
-    def want(x: np.ndarray | None, bound: float | None) -> bool:
-        return x is not None and bound is not None
-
-    if want(tau, limits.torque):
-        per.append(("torque", MAX, np.abs(tau), limits.torque))
-    if want(alpha_dot, limits.speed):
-        per.append(("speed", MAX, np.abs(alpha_dot), limits.speed))
-    if want(alpha_ddot, limits.accel):
-        per.append(("accel", MAX, np.abs(alpha_ddot), limits.accel))
-    if want(tau, limits.stall_torque) and alpha_dot is not None and limits.no_load_speed is not None:
+    plain = {"tau": tau, "alpha_dot": alpha_dot, "alpha_ddot": alpha_ddot, "s": s, "cone": cone, "cond": cond,
+             "torque_rate": torque_rate, "jerk": jerk}  # fmt: skip
+    per = [
+        (name, side, np.abs(plain[arg]) if absolute else np.asarray(plain[arg]), getattr(limits, field))
+        for name, side, arg, field, absolute in _PLAIN
+        if plain[arg] is not None and getattr(limits, field) is not None
+    ]
+    if tau is not None and alpha_dot is not None and limits.stall_torque is not None:
         per.append(("torque_speed", MAX, motor_line_use(limits, tau, alpha_dot), 1.0))
-    if want(s, limits.stroke):
-        per.append(("stroke", MAX, np.abs(s), limits.stroke))
-    if want(torque_rate, limits.torque_rate):
-        per.append(("torque_rate", MAX, np.abs(torque_rate), limits.torque_rate))
-    if want(jerk, limits.jerk):
-        per.append(("jerk", MAX, np.abs(jerk), limits.jerk))
-    if want(alpha, limits.alpha_max):
-        per.append(("crank_range", MAX, alpha, limits.alpha_max))
-    if want(alpha, limits.alpha_min):
-        per.append(("crank_range", MIN, alpha, limits.alpha_min))
-    if want(cone, limits.cone):
-        per.append(("cone", MAX, np.asarray(cone), limits.cone))
-    if want(dk_margin, limits.dk_margin):
+    if alpha is not None:
+        per += [("crank_range", side, alpha, b) for side, b in ((MAX, limits.alpha_max), (MIN, limits.alpha_min))]
+    if dk_margin is not None:
         m = np.asarray(dk_margin, float)
         per.append(("dk_margin", MIN, np.min(m, axis=1) if m.ndim == 2 else m, limits.dk_margin))
-    if want(cond, limits.cond_max):
-        per.append(("cond", MAX, np.asarray(cond), limits.cond_max))
-    if want(ik_residual, ik_residual_max):
+    if ik_residual is not None:  # a failed solve (NaN) misses by an unknown amount: inf
         per.append(("ik", MAX, np.where(np.isfinite(ik_residual), ik_residual, np.inf), ik_residual_max))
-    if want(ik_cond, ik_cond_max):
+    if ik_cond is not None:
         per.append(("ik_cond", MAX, np.asarray(ik_cond), ik_cond_max))
     out = []
     for name, side, value, bound in per:
+        if bound is None:
+            continue
         kind = KINDS[name]
         v = np.asarray(value, float) / kind.factor
         lim = float(bound) / kind.factor
@@ -370,7 +356,21 @@ def sample_margins(
             out.extend(Margin(name, side, k + 1, v[:, k], lim, t) for k in range(3))
         else:
             out.append(Margin(name, side, None, v, lim, t))
-    return out
+    order = list(KINDS)
+    return sorted(out, key=lambda m: order.index(m.name))  # stable: cranks and sides keep their order
+
+
+# Limits of one value each: (name, side, argument of sample_margins, Limits field, compare |value|).
+_PLAIN = (
+    ("torque", MAX, "tau", "torque", True),
+    ("speed", MAX, "alpha_dot", "speed", True),
+    ("accel", MAX, "alpha_ddot", "accel", True),
+    ("stroke", MAX, "s", "stroke", True),
+    ("torque_rate", MAX, "torque_rate", "torque_rate", True),
+    ("jerk", MAX, "jerk", "jerk", True),
+    ("cone", MAX, "cone", "cone", False),
+    ("cond", MAX, "cond", "cond_max", False),
+)
 
 
 def motor_line_use(limits: Limits, tau: np.ndarray, alpha_dot: np.ndarray) -> np.ndarray:

@@ -1,6 +1,7 @@
 """Benchmarks: figures measured side by side in one run, printed, never asserted.
 
-``model`` (DK + inverse dynamics throughput against a NumPy twin), ``timing``
+``startup`` (``capaman-opt --help``), ``model`` (DK + inverse dynamics throughput against a
+NumPy twin), ``timing``
 (timing solves against TOPP-RA), ``quake`` (record checks and fits end to end).
 """
 
@@ -9,7 +10,7 @@ from __future__ import annotations
 import importlib
 from collections.abc import Callable
 
-SECTIONS = ("model", "timing", "quake")
+SECTIONS = ("startup", "model", "timing", "quake")
 
 
 def run(

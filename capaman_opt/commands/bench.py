@@ -13,7 +13,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     """Declare the verb's options."""
     p = sub.add_parser("bench", help="print throughput and solve-time figures, measured side by side")
     p.add_argument("--quick", action="store_true", help="small sizes only (a smoke run)")
-    p.add_argument("--only", metavar="SECTIONS", default=",".join(SECTIONS), help="comma list of model,timing,quake")
+    p.add_argument("--only", metavar="SECTIONS", default=",".join(SECTIONS), help=f"comma list of {','.join(SECTIONS)}")
     p.set_defaults(func=run)
 
 

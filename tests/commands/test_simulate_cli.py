@@ -152,3 +152,19 @@ def test_motion_leaving_the_crank_range_between_waypoints(tmp_path: Path, capsys
 def test_bad_rate(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     text = (ROOT / "problems" / "paper_fig4.toml").read_text()
     assert "--rate" in _bad(tmp_path, capsys, text, ("--rate", "-5"))
+
+
+def test_help_and_version_start_without_the_numerical_libraries() -> None:
+    # What makes `capaman-opt --help` fast is that no verb's core is imported: check that, not a time.
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\nfrom capaman_opt.cli import main\n"
+        "for argv in (['--help'], ['--version']):\n"
+        "    try:\n        main(argv)\n    except SystemExit:\n        pass\n"
+        "heavy = sorted(m for m in ('casadi', 'numpy', 'scipy', 'matplotlib') if m in sys.modules)\n"
+        "print('HEAVY', heavy)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert "HEAVY []" in out and "simulate" in out and "quake" in out
