@@ -1,9 +1,9 @@
-"""Benchmarks: figures printed, never asserted (machines here are shared and noisy).
+"""Model benchmark: DK + inverse dynamics throughput, printed, never asserted.
 
-``run_model`` measures the batched DK + inverse dynamics (CasADi VM, CasADi JIT,
-threads) side by side with a plain NumPy implementation of the same formulas in
-the same run. The timing and earthquake sections live in ``bench_timing`` and
-``bench_quake``; ``capaman-opt bench`` runs them all.
+``run_model`` measures the batched crank torques (DK + the paper's inverse dynamics) on
+the model's default path (C compiled from the graph), on CasADi's virtual machine, and
+with a plain NumPy implementation of the same formulas (the "twin"), side by side in the
+same run: machines here are shared and noisy, so the ratios are what counts.
 """
 
 from __future__ import annotations
