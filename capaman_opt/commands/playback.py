@@ -57,7 +57,7 @@ def _overrides(st: PlaybackSettings, args: argparse.Namespace) -> PlaybackSettin
         try:
             st = replace(st, **{key: value})
         except InputError as e:
-            raise InputError(f"{flag}: {str(e).split(': ', 1)[-1]}") from None
+            raise InputError(e.message, key=flag) from None
     return st
 
 

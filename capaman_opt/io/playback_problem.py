@@ -78,10 +78,8 @@ def read_settings(problem: Problem | None) -> tuple[PlaybackSettings, Path | Non
         path = Path(table) if Path(table).is_absolute() else Path(os.path.normpath(base / table))
     try:
         return PlaybackSettings(**kw), path
-    except InputError as e:  # a check the getters did not make: point at the key the message names
-        msg = str(e)
-        key = msg.split("] ", 1)[1].split(":", 1)[0].split(" ")[0] if msg.startswith("[") else None
-        raise sec.error(key, msg.split(": ", 1)[-1]) from None
+    except InputError as e:  # a check the getters did not make: the error names its table and key
+        raise problem.source.locate(e, "playback") from None
 
 
 def _numbers(sec: Section, kw: dict) -> None:

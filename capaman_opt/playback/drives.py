@@ -42,14 +42,14 @@ DEFAULT_BANDWIDTH_HZ = 10.0
 DEFAULT_OMEGA_EPS = 0.01  # rad/s: Coulomb friction reaches 76 % of c_c at 0.57 deg/s
 
 
-def _vec3(v: object, name: str, *, nonnegative: bool = False, positive: bool = False) -> Vec3:
+def _vec3(v: object, table: str, key: str, *, nonnegative: bool = False, positive: bool = False) -> Vec3:
     a = np.broadcast_to(np.asarray(v, dtype=float), (3,)) if np.ndim(v) == 0 else np.asarray(v, dtype=float)
     if a.shape != (3,) or not np.all(np.isfinite(a)):
-        raise InputError(f"{name}: expected one or three finite numbers, got {v!r}")
+        raise InputError(f"expected one or three finite numbers, got {v!r}", table=table, key=key)
     if positive and np.any(a <= 0):
-        raise InputError(f"{name}: expected positive values, got {a.tolist()}")
+        raise InputError(f"expected positive values, got {a.tolist()}", table=table, key=key)
     if nonnegative and np.any(a < 0):
-        raise InputError(f"{name}: expected values >= 0, got {a.tolist()}")
+        raise InputError(f"expected values >= 0, got {a.tolist()}", table=table, key=key)
     return (float(a[0]), float(a[1]), float(a[2]))
 
 
@@ -71,10 +71,12 @@ class Friction:
 
     def __post_init__(self) -> None:
         for name in ("coulomb_Nm", "viscous_Nms"):
-            object.__setattr__(self, name, _vec3(getattr(self, name), f"[playback] friction {name}", nonnegative=True))
+            object.__setattr__(self, name, _vec3(getattr(self, name), "playback.friction", name, nonnegative=True))
         if not (math.isfinite(self.omega_eps_radps) and self.omega_eps_radps > 0):
             raise InputError(
-                f"[playback] friction omega_eps_radps: expected a positive speed, got {self.omega_eps_radps}"
+                f"expected a positive speed, got {self.omega_eps_radps}",
+                table="playback.friction",
+                key="omega_eps_radps",
             )
 
     @property
@@ -101,9 +103,9 @@ class Drive:
     inertia_feedforward: bool = True
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "gear_ratio", _vec3(self.gear_ratio, "[drive] gear_ratio", positive=True))
+        object.__setattr__(self, "gear_ratio", _vec3(self.gear_ratio, "drive", "gear_ratio", positive=True))
         object.__setattr__(
-            self, "rotor_inertia_kgm2", _vec3(self.rotor_inertia_kgm2, "[drive] rotor_inertia_kgm2", nonnegative=True)
+            self, "rotor_inertia_kgm2", _vec3(self.rotor_inertia_kgm2, "drive", "rotor_inertia_kgm2", nonnegative=True)
         )
 
     @property
@@ -190,8 +192,8 @@ class PlaybackSettings:
         for name in ("kp", "ki", "kd"):
             v = getattr(self, name)
             if v is not None:
-                object.__setattr__(self, name, _vec3(v, f"[playback] {name}", nonnegative=True))
-        com = _vec3(self.payload_error_com_m, "[playback] payload_error_com_m")
+                object.__setattr__(self, name, _vec3(v, "playback", name, nonnegative=True))
+        com = _vec3(self.payload_error_com_m, "playback", "payload_error_com_m")
         object.__setattr__(self, "payload_error_com_m", com)
         checks = (
             ("bandwidth_hz", self.bandwidth_hz > 0),
@@ -206,13 +208,14 @@ class PlaybackSettings:
         for key, ok in checks:
             v = getattr(self, key)
             if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v) and ok):
-                raise InputError(f"[playback] {key}: value {v!r} is out of range ({_RANGES[key]})")
+                raise InputError(f"value {v!r} is out of range ({_RANGES[key]})", table="playback", key=key)
         if self.periods_s is not None:
             lo, hi = self.periods_s
             if not (0 < lo < hi):
                 raise InputError(
-                    f"[playback] periods_s: expected [shortest, longest] with 0 < shortest < longest, "
-                    f"got {list(self.periods_s)}"
+                    f"expected [shortest, longest] with 0 < shortest < longest, got {list(self.periods_s)}",
+                    table="playback",
+                    key="periods_s",
                 )
 
     @property
