@@ -27,12 +27,11 @@ from capaman_opt.motion import MotionLaw, Table, Trajectory
 from capaman_opt.playback.drives import Gains, PlaybackSettings, plant_parameters
 from capaman_opt.playback.linear import LinearLoop, closed_loop
 from capaman_opt.playback.loop import LoopParams, LoopRecord, run_loop, servo_loop
+from capaman_opt.quake.fit.settings import FitSettings
 
 NO_LIMIT = 1e30  # N m: "no saturation" inside the loop Function
 QUAKE_AXES = ("x", "y", "z")
-# The response-spectrum band of ``quake fit`` (its [quake.fit] periods_s default), record time (s).
-# Stated here because quake/fit is being split; it belongs in quake/defaults.py beside the other defaults.
-QUAKE_PERIODS_S = (0.05, 2.0)
+QUAKE_PERIODS_S = FitSettings.periods_s  # the response-spectrum band quake fit reports over (record time)
 _AXIS_SHARE = 0.1  # an axis enters the quake comparison when its target PGA is >= 10 % of the largest
 
 
