@@ -18,7 +18,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -47,6 +47,8 @@ class Limits:
     cond_max : bound on the condition number of the 6x6 force system (force-singularity guard).
     torque_rate : |d tau_k / dt| bound (N m/s).
     jerk : |d^3 alpha_k / dt^3| bound (rad/s^3).
+    defaulted : the fields whose value the package filled in (reported with
+        ``"source": "default"``); the others were given (``"source": "problem"``).
     """
 
     torque: float | None = None
@@ -62,9 +64,10 @@ class Limits:
     cond_max: float | None = 1e4
     torque_rate: float | None = None
     jerk: float | None = None
+    defaulted: frozenset = field(default=frozenset(), compare=False)
 
     def __post_init__(self) -> None:
-        for name, v in asdict(self).items():
+        for name, v in self.bounds().items():
             if v is None:
                 continue
             if not math.isfinite(v):
@@ -89,13 +92,32 @@ class Limits:
                 key="alpha_min_deg",
             )
 
+    def bounds(self) -> dict[str, float | None]:
+        """Every bound by field name (SI), None where not imposed."""
+        return {name: getattr(self, name) for name in FILE_KEYS}
+
+    def source(self, name: str) -> str:
+        """"default" when the package filled the field ``name`` in, else "problem"."""
+        return "default" if name in self.defaulted else "problem"
+
+    def with_structural_defaults(self) -> Limits:
+        """These limits with the machine's structural limits (``STRUCTURAL_DEFAULTS``: cone, DK
+        margin, force-system condition) filled in where not set, marked as defaults."""
+        fill = {k: v for k, v in STRUCTURAL_DEFAULTS.items() if getattr(self, k) is None}
+        return replace(self, **fill, defaulted=self.defaulted | frozenset(fill))
+
+    @classmethod
+    def structural(cls) -> Limits:
+        """Only the machine's structural limits, at their defaults (what is checked without ``[limits]``)."""
+        return cls(dk_margin=None, cond_max=None).with_structural_defaults()
+
     def to_file_dict(self) -> dict:
         """The limits as problem-file keys (user units), omitting those not set."""
         out = {}
-        for name, v in asdict(self).items():
+        for name, v in self.bounds().items():
             if v is not None:
                 key, factor = FILE_KEYS[name]
-                out[key] = v / factor
+                out[key] = float(f"{v / factor:.15g}")  # 30 deg, not 29.999999999999996
         return out
 
     @classmethod
@@ -125,6 +147,11 @@ FILE_KEYS: dict[str, tuple[str, float]] = {
     "torque_rate": ("torque_rate_Nmps", 1.0),
     "jerk": ("jerk_degps3", DEG),
 }
+
+#: The machine's structural limits, always checked: where a problem's ``[limits]`` does not
+#: set them, these apply (reported with ``"source": "default"``). Cone 30 deg: a common
+#: ball-joint cone half angle; DK margin and force-system condition: the package defaults.
+STRUCTURAL_DEFAULTS: dict[str, float] = {"cone": 30.0 * DEG, "dk_margin": 1e-3, "cond_max": 1e4}
 
 
 TOL = 1e-3  # relative tolerance of every check: a limit is broken beyond 0.1 % of its bound
@@ -174,6 +201,13 @@ KINDS: dict[str, LimitKind] = {
     )
 }
 DYNAMIC = frozenset(n for n, k in KINDS.items() if k.dynamic)
+#: Short names for screen summaries.
+SHORT = {
+    "torque": "torque", "speed": "speed", "accel": "acceleration", "torque_speed": "motor line",
+    "stroke": "stroke", "torque_rate": "torque rate", "jerk": "jerk", "crank_range": "crank range",
+    "cone": "cone", "dk_margin": "DK margin", "cond": "force-system condition", "ik": "IK residual",
+    "ik_cond": "IK condition",
+}  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -194,6 +228,7 @@ class LimitCheck:
     label : words for the user ("torque of crank 2", "angle of crank 1 (min)").
     index : index of the worst sample.
     side : "max" (an upper bound) or "min" (a lower bound).
+    source : "problem" when the bound was given, "default" when the package filled it in.
     """
 
     name: str
@@ -207,6 +242,7 @@ class LimitCheck:
     label: str
     index: int
     side: str = MAX
+    source: str = "problem"
 
     @property
     def ok(self) -> bool:
@@ -253,6 +289,7 @@ class Margin:
     value: np.ndarray
     limit: float
     t: np.ndarray
+    source: str = "problem"
 
     @property
     def kind(self) -> LimitKind:
@@ -284,7 +321,7 @@ class Margin:
         margin = self.limit - peak if self.side == MAX else peak - self.limit
         return LimitCheck(
             self.name, self.crank, peak, self.limit, margin, float(rel[i]), float(self.t[i]),
-            self.kind.unit, self.label, i, self.side,
+            self.kind.unit, self.label, i, self.side, self.source,
         )  # fmt: skip
 
 
@@ -306,6 +343,7 @@ def sample_margins(
     ik_residual_max: float | None = None,
     ik_cond: np.ndarray | None = None,
     ik_cond_max: float | None = None,
+    ik_source: str = "default",
 ) -> list[Margin]:
     """Per-sample margins of every limit whose bound is set and whose values are given.
 
@@ -320,7 +358,8 @@ def sample_margins(
         margins (the least is used); cond : (N,) force-system condition number.
     ik_residual, ik_cond : (N,) IK residual (m) and Jacobian condition number, with their
         bounds ``ik_residual_max`` (m) and ``ik_cond_max`` (not part of ``Limits``: the
-        IK is the quake check's own step).
+        IK is the quake check's own step); ``ik_source`` says whether those bounds were
+        given ("problem") or the package's ("default").
 
     Returns
     -------
@@ -352,13 +391,17 @@ def sample_margins(
         kind = KINDS[name]
         v = np.asarray(value, float) / kind.factor
         lim = float(bound) / kind.factor
+        key = kind.keys.get(side)
+        src = limits.source(_FIELD_OF_KEY[key]) if key in _FIELD_OF_KEY else ik_source
         if kind.per_crank:
-            out.extend(Margin(name, side, k + 1, v[:, k], lim, t) for k in range(3))
+            out.extend(Margin(name, side, k + 1, v[:, k], lim, t, src) for k in range(3))
         else:
-            out.append(Margin(name, side, None, v, lim, t))
+            out.append(Margin(name, side, None, v, lim, t, src))
     order = list(KINDS)
     return sorted(out, key=lambda m: order.index(m.name))  # stable: cranks and sides keep their order
 
+
+_FIELD_OF_KEY = {key: name for name, (key, _f) in FILE_KEYS.items()}
 
 # Limits of one value each: (name, side, argument of sample_margins, Limits field, compare |value|).
 _PLAIN = (
@@ -501,6 +544,19 @@ def sentence(c: LimitCheck, when: str = "", *, against_key: bool = False, residu
     if c.side == MIN:
         return f"{c.words} falls to {c.peak:.3g}{unit} (needs >= {c.limit:.3g}{unit}){at}"
     return f"{c.words} exceeds {c.limit:.4g}{unit} by {-c.margin_rel * 100:.3g} % (peak {c.peak:.4g}{unit}){at}"
+
+
+def checked_summary(checks: list[LimitCheck]) -> str:
+    """What was checked, for a screen summary: "torque, speed, cone (default), ... (* = broken)"."""
+    seen: dict[tuple[str, str], bool] = {}
+    for c in checks:
+        key = (c.name, c.source)
+        seen[key] = seen.get(key, True) and c.ok
+    words = [
+        f"{SHORT.get(name, name)}{' (default)' if src == 'default' else ''}{'' if ok else ' *'}"
+        for (name, src), ok in seen.items()
+    ]
+    return (", ".join(words) + (" (* = broken)" if not all(seen.values()) else "")) if words else "nothing"
 
 
 def describe_violation(c: LimitCheck) -> str:

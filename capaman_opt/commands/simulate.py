@@ -29,7 +29,7 @@ def run(args: argparse.Namespace) -> int:
     """Parse -> simulate -> write; returns the exit code."""
     # The heavy modules load here, not at import: `capaman-opt --help` must start fast.
     from capaman_opt.io import export, problem_file
-    from capaman_opt.limits import describe_violation, violations
+    from capaman_opt.limits import Limits, checked_summary, describe_violation, violations
     from capaman_opt.model import Model
     from capaman_opt.plots import simulate as plots
     from capaman_opt.simulate import simulate
@@ -45,7 +45,9 @@ def run(args: argparse.Namespace) -> int:
             "motion", "times_s", '"optimise" asks for an optimisation: use `capaman-opt optimise`'
         )
     model = Model(problem.robot, problem.payload, problem.load)
-    sim = simulate(problem.motion, model, problem.limits, rate_hz=args.rate or problem.export.rate_hz)
+    # Without [limits], the machine's structural limits are still checked, at their defaults.
+    limits = problem.limits if problem.limits is not None else Limits.structural()
+    sim = simulate(problem.motion, model, limits, rate_hz=args.rate or problem.export.rate_hz)
     ev = sim.evaluation
     cols = export.trajectory_columns(ev)
     summary = {
@@ -68,6 +70,7 @@ def run(args: argparse.Namespace) -> int:
         f"{problem.name}: {ev.traj.n} samples over {ev.traj.duration:g} s; peak |tau| = "
         f"{abs(tau).max():.4f} N m; wrote {d / 'trajectory.csv'}, summary.json, fig4.png"
     )
+    print(f"  checked: {checked_summary(sim.checks)}")
     for c in violations(sim.checks):
         print(f"  warning: {describe_violation(c)}", file=sys.stderr)
     return 0

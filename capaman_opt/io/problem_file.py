@@ -15,14 +15,14 @@ import math
 import re
 import tomllib
 from collections.abc import Iterable
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from capaman_opt.errors import InputError, suggest
-from capaman_opt.limits import FILE_KEYS, Limits
+from capaman_opt.limits import FILE_KEYS, STRUCTURAL_DEFAULTS, Limits
 from capaman_opt.model.params import Load, Payload, Robot
 from capaman_opt.motion import Cubic, MotionLaw, Quintic, Sine, Table
 
@@ -371,7 +371,12 @@ def _load(sec: Section) -> Load:
 
 
 def parse_limits(sec: Section) -> Limits:
-    """Read a ``[limits]`` table (user units) into Limits (SI)."""
+    """Read a ``[limits]`` table (user units) into Limits (SI).
+
+    The machine's structural limits (cone, DK margin, force-system condition) are always
+    checked: those the table does not set take ``limits.STRUCTURAL_DEFAULTS``, marked as
+    defaults so that every report says where each bound came from.
+    """
     sec.expect(k for k, _ in FILE_KEYS.values())
     d = {}
     for _name, (key, _f) in FILE_KEYS.items():
@@ -385,7 +390,9 @@ def parse_limits(sec: Section) -> Limits:
     if ("stall_torque_Nm" in d) != ("no_load_speed_degps" in d):
         key = "stall_torque_Nm" if "stall_torque_Nm" in d else "no_load_speed_degps"
         raise sec.error(key, "the torque-speed line needs both stall_torque_Nm and no_load_speed_degps")
-    return Limits.from_file_dict(d)
+    given = Limits.from_file_dict(d)
+    unset = {name: None for name in STRUCTURAL_DEFAULTS if FILE_KEYS[name][0] not in d}
+    return replace(given, **unset).with_structural_defaults()
 
 
 MOTION_KEYS = {

@@ -167,3 +167,17 @@ def test_table_law_errors_name_the_line(tmp_path: Path) -> None:
     (tmp_path / "d.csv").write_text("t_s,alpha1_deg,alpha2_deg\n0,60,60\n")
     with pytest.raises(InputError, match=r"d\.csv:1: missing column\(s\) alpha3_deg"):
         load(_write(tmp_path, "[motion]\nlaw = 'table'\nfile = 'd.csv'\n"))
+
+
+def test_structural_limits_always_checked_and_sourced() -> None:
+    # A [limits] table with torque and speed only: cone, DK margin and force-system condition
+    # still apply, at the package's defaults, and say so.
+    p = loads("[limits]\ntorque_Nm = 2.0\nspeed_degps = 360\ndk_margin = 0.01\n")
+    lim = p.limits
+    assert lim.cone is not None and abs(lim.cone - math.radians(30)) < 1e-15 and lim.cond_max == 1e4
+    assert lim.dk_margin == 0.01
+    assert {k: lim.source(k) for k in ("torque", "speed", "dk_margin", "cone", "cond_max")} == {
+        "torque": "problem", "speed": "problem", "dk_margin": "problem", "cone": "default", "cond_max": "default"
+    }
+    # a problem that sets the cone keeps its own value
+    assert loads("[limits]\ncone_deg = 20\n").limits.source("cone") == "problem"
