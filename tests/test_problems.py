@@ -23,6 +23,8 @@ FILES = sorted(PROBLEMS.glob("*.toml"))
 
 def _verb(doc: dict) -> list[str]:
     """The command that runs a problem, from the tables it holds (most specific first)."""
+    if "survey" in doc:
+        return ["quake", "survey"]
     if "playback" in doc:
         return ["playback"]
     if "quake" in doc:
@@ -31,7 +33,7 @@ def _verb(doc: dict) -> list[str]:
         return ["optimise"]
     if "motion" in doc:
         return ["simulate"]
-    raise AssertionError("no table that names a verb ([motion], [path]/[objective], [quake], [playback])")
+    raise AssertionError("no table that names a verb ([motion], [path]/[objective], [quake], [survey], [playback])")
 
 
 def _no_nan(obj: object, where: str) -> None:
@@ -72,6 +74,11 @@ def test_problem_runs_through_its_verb(path: Path, tmp_path: Path, capsys: pytes
             _no_nan(record, "crank_table.json")
         else:  # infeasible or not converged: said, and no table exported as if optimal
             assert not (out / "crank_table.csv").exists() and "error" in err
+    elif verb == ["quake", "survey"]:  # a survey completes (exit 0) with a row per set, none lost
+        assert code == 0
+        survey = json.loads((out / "survey.json").read_text())
+        assert (out / "survey.csv").is_file() and survey["totals"]["checked"] == survey["totals"]["sets"]
+        _no_nan(survey, "survey.json")
     elif verb[0] == "quake":
         report = json.loads((out / "report.json").read_text())
         if verb[1] == "check":

@@ -1,8 +1,8 @@
 """Benchmarks: figures measured side by side in one run, printed, never asserted.
 
 ``startup`` (``capaman-opt --help``), ``model`` (DK + inverse dynamics throughput against a
-NumPy twin), ``timing``
-(timing solves against TOPP-RA), ``quake`` (record checks and fits end to end).
+NumPy twin), ``timing`` (timing solves against TOPP-RA), ``quake`` (record checks and fits
+end to end), ``survey`` (records per minute with 1 and 2 Dask workers).
 """
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ from __future__ import annotations
 import importlib
 from collections.abc import Callable
 
-SECTIONS = ("startup", "model", "timing", "quake")
+SECTIONS = ("startup", "model", "timing", "quake", "survey")
 
 
 def run(

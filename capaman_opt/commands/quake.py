@@ -30,7 +30,7 @@ from capaman_opt.plots import quake as quake_plots
 from capaman_opt.quake import fit as quake_fit
 from capaman_opt.quake import runs
 
-from . import out_dir
+from . import out_dir, quake_survey
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -44,6 +44,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     f = qs.add_parser("fit", help="best feasible reproduction (optimal control) when the record is not feasible")
     _common(f)
     f.set_defaults(func=run_fit)
+    quake_survey.add_parser(qs)
     p.set_defaults(func=_missing_subverb, quake_parser=p)
 
 

@@ -254,12 +254,15 @@ class _Quake:
         return fit_settings(Section(self.problem.source, "quake.fit", self.sec.raw("fit")))
 
 
-def read(opts: Options) -> QuakeJob:
+def read(opts: Options, problem: Problem | None = None) -> QuakeJob:
     """Resolve the CLI options, the problem file and defaults (the CLI wins over ``[quake]``).
 
-    A mistyped ``[quake.fit]`` key is refused by ``quake check`` too, not only at the next ``quake fit``.
+    ``problem``: the problem already parsed (e.g. from its text on a survey worker); else
+    ``opts.problem`` is read. A mistyped ``[quake.fit]`` key is refused by ``quake check``
+    too, not only at the next ``quake fit``.
     """
-    problem = problem_file.load(opts.problem) if opts.problem else None
+    if problem is None and opts.problem:
+        problem = problem_file.load(opts.problem)
     q = _Quake(problem)
     files, records = q.records(opts)
     sim, time_rule = q.similitude(opts)

@@ -1,0 +1,361 @@
+"""Catalogue surveys: many record sets checked as independent Dask tasks, one row each.
+
+A **record set** is the components of one station and event, checked together (like one
+``quake check`` with several records): from files grouped by their headers
+(:func:`group_sets`) or from a catalogue (``io.catalogue``). Each set is one task
+(``quake.survey_task.run_set``: read, ``quake check`` machinery, one **row**, a flat dict
+of the columns in :data:`COLUMNS`, SI with units in the names). A task never raises: a
+failure is a row with ``status = "failed"`` and the message in ``error``; a set that
+kills two workers becomes ``status = "killed"`` here.
+
+The engine (:func:`run_survey`) is Dask distributed, one code path: ``client.submit``
+per set (``pure=False, retries=1``) and ``as_completed``; rows go to a callback as they
+finish (the io layer writes each one atomically), progress to another. The client is a
+``LocalCluster`` of worker processes, an in-process cluster, or a running cluster
+(:func:`dask_client`). This module writes no file and prints nothing.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import re
+import time
+from collections import OrderedDict
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from capaman_opt.errors import InputError
+
+AXES = ("x", "y", "z")
+
+#: survey.csv columns, in order: name -> meaning. The first seven are the issue's contract.
+#: Empty cells: no value (a failed row, a figure that does not exist, a search not run).
+COLUMNS: dict[str, str] = {
+    "record": "the set's record files, ';'-separated, as given (relative to the catalogue for a catalogue)",
+    "set": "set id (catalogue's set column; else the file stem, or the stems' common prefix for a group)",
+    "feasible": "true/false: every limit holds at the given scales (quake check's verdict, both grids)",
+    "max_length_scale": "largest feasible length scale (time scale by the run's rule)",
+    "binding_limit": "the limit that fails just above max_length_scale (at the smallest scale tried when none)",
+    "min_time_scale": "fastest feasible time scale at the given length scale",
+    "error": "empty, or why the row has no answer (unreadable file, bad set, no feasible length scale, ...)",
+    "status": "ok (checked), failed (an error in the task), killed (the set killed two workers)",
+    "event": "event, from the record header where it names one",
+    "station": "station, from the record header where it names one",
+    "components": "component names of the checked channels, ';'-separated",
+    "axes": "axis of each checked component, ';'-separated",
+    "npts": "samples checked (the shortest component, within the record window)",
+    "dt_s": "record sample step (s)",
+    "duration_s": "record time spanned by the samples checked, (npts - 1) dt (s)",
+    "pga_mps2": "peak |ground acceleration| after processing, largest over the components (m/s^2)",
+    "pgv_mps": "peak |ground velocity| after processing, largest over the components (m/s)",
+    "pgd_m": "peak |ground displacement| after processing, largest over the components (m)",
+    **{
+        f"pg{q}_{a}_{u}": f"as pg{q}, the component on axis {a}"
+        for a in AXES
+        for q, u in (("a", "mps2"), ("v", "mps"), ("d", "m"))
+    },
+    "pga_raw_mps2": "peak |acceleration| of the record as read (m/s^2)",
+    "pgv_raw_mps": "peak |velocity| of the record as read, integrated from rest without processing (m/s)",
+    "pgd_raw_m": "peak |displacement| of the record as read, integrated twice without processing (m)",
+    "pga_removed_pct": "100 (1 - pga / pga_raw): share of the peak acceleration processing removed (%)",
+    "pgv_removed_pct": "100 (1 - pgv / pgv_raw) (%)",
+    "pgd_removed_pct": "100 (1 - pgd / pgd_raw): mostly the drift of the uncorrected integral (%)",
+    "length_scale": "length scale of the check (table / ground)",
+    "time_scale": "time scale of the check (table time / record time)",
+    "worst_limit": "the worst violated limit at the given scales (empty when feasible)",
+    "peak_torque_Nm": "peak |crank torque| at the given scales, any crank (empty when the IK fails anywhere)",
+    "peak_speed_degps": "peak |crank speed| at the given scales (deg/s)",
+    "peak_stroke_m": "peak |prismatic stroke| at the given scales (m)",
+    "stall_torque_needed_Nm": "least stall torque of the motor line at its no-load speed (only with a line)",
+    "feasible_except_torque": "true when every limit but the torque limit holds at the given scales",
+    "feasible_except_speed": "true when every limit but the speed limit holds",
+    "feasible_except_line": "true when every limit but the motor line holds (empty without a line)",
+    "feasible_any_motor": "true when every limit but torque, speed and the motor line holds",
+    "time_binding_limit": "the limit that fails just below min_time_scale",
+}
+
+
+# --------------------------------------------------------------------------- sets
+@dataclass(frozen=True)
+class Component:
+    """One file of a record set.
+
+    Attributes
+    ----------
+    file : path the worker opens (absolute).
+    shown : the path as the user gave it (for the ``record`` column).
+    channel : the channel to take from a multi-channel file (V2, CSV), None for all.
+    axes : the axis of each channel taken ("x", "y", "z" or "-" to skip), or () for the default.
+    """
+
+    file: str
+    shown: str
+    channel: str | None = None
+    axes: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class RecordSet:
+    """The components of one station and event, checked together; ``origin`` says where it was declared."""
+
+    id: str
+    components: tuple[Component, ...]
+    origin: str = ""
+
+    @property
+    def files(self) -> list[str]:
+        """The distinct files, in order."""
+        return list(dict.fromkeys(c.file for c in self.components))
+
+    @property
+    def record(self) -> str:
+        """The ``record`` column: the files as given, ';'-separated."""
+        return ";".join(dict.fromkeys(c.shown for c in self.components))
+
+
+@dataclass(frozen=True)
+class FileInfo:
+    """What the client learnt about one record file, to group files into sets.
+
+    ``components`` are the channel names; ``error`` says why the file could not be read
+    (it then forms a set alone and its task reports the error).
+    """
+
+    file: str
+    shown: str
+    components: tuple[str, ...] = ()
+    description: str = ""
+    error: str = ""
+
+
+_DATE = re.compile(r"\b\d{1,4}[/-]\d{1,2}[/-]\d{1,4}\b")
+_TIME = re.compile(r"\d{1,2}:\d{2}(:\d{2}(\.\d+)?)?|\d{4}")
+_V2 = re.compile(r"^Rcrd of (.*?\d{1,2}:\d{2}\S*(?:\s+[A-Z]{2,4})?)\s*,\s*(.+)$")
+
+
+def event_station(description: str, component: str = "") -> tuple[str, str]:
+    """(event, station) from a record's header line, or ("", "") when it names neither.
+
+    PEER NGA (``Imperial Valley-02, 5/19/1940, El Centro Array #9, UP``), older PEER
+    (``BORREGO MOUNTAIN 04/09/68 0230, EL CENTRO ARRAY #9, 180 (USGS STATION 117)``)
+    and CSMIP V2 (``Rcrd of <time>, <station>``: the event is named by its time). The
+    comma-separated parts lose the component (last part), dates and times; the first
+    part left is the event, the last the station. A line with '=' (a note) names none.
+    """
+    d = " ".join(description.split())
+    if not d or "=" in d:
+        return "", ""
+    m = _V2.match(d)
+    if m:
+        return m.group(1).strip(), m.group(2).strip()
+    parts = [p.strip() for p in d.split(",") if p.strip()]
+    comp = component.strip().lower()
+    if len(parts) > 1 and comp and parts[-1].lower().startswith(comp):
+        parts = parts[:-1]
+    parts = [p for p in parts if not (_DATE.fullmatch(p) or _TIME.fullmatch(p))]
+    if len(parts) < 2:
+        return "", ""
+    event = _DATE.sub("", parts[0])
+    event = re.sub(rf"(\s+(?:{_TIME.pattern}))+$", "", event).strip()
+    return event or parts[0], parts[-1]
+
+
+def _stem(path: str) -> str:
+    return Path(path).stem or Path(path).name
+
+
+def _unique(name: str, taken: set[str]) -> str:
+    base, k = name, 2
+    while name in taken:
+        name, k = f"{base}-{k}", k + 1
+    taken.add(name)
+    return name
+
+
+def group_sets(infos: Sequence[FileInfo], by: str = "station") -> list[RecordSet]:
+    """Record sets from files: one station and event's files together (``by="station"``), or one per file.
+
+    Files group when they sit in the same folder and their headers name the same event
+    and station (:func:`event_station`); a file whose header names neither, or that
+    could not be read, is a set alone. Sets come in the order of their first file; a
+    set's id is its file's stem, or the stems' common prefix (trailing separators cut).
+    Every channel of every file is taken, on the default axes (or the run's ``axes``).
+    """
+    if by not in ("station", "file"):
+        raise InputError(f"unknown grouping {by!r}; expected 'station' or 'file'", key="group")
+    groups: OrderedDict[Any, list[FileInfo]] = OrderedDict()
+    for i, f in enumerate(infos):
+        ev, st = event_station(f.description, f.components[0] if f.components else "") if not f.error else ("", "")
+        key: Any = (str(Path(f.file).parent), ev.lower(), st.lower()) if (by == "station" and ev and st) else i
+        groups.setdefault(key, []).append(f)
+    taken: set[str] = set()
+    out = []
+    for members in groups.values():
+        stems = [_stem(m.shown) for m in members]
+        name = os.path.commonprefix(stems).rstrip("-_. ") if len(stems) > 1 else stems[0]
+        if len(name) < 3:
+            ev, st = event_station(members[0].description)
+            name = re.sub(r"[^A-Za-z0-9_.\-]+", "_", f"{ev}_{st}").strip("_") or stems[0]
+        comps = tuple(Component(m.file, m.shown) for m in members)
+        out.append(RecordSet(_unique(name, taken), comps, origin="files"))
+    return out
+
+
+# --------------------------------------------------------------------------- the run
+@dataclass(frozen=True)
+class RunSpec:
+    """What every task of one survey shares (small and picklable: it travels with each task).
+
+    The options are strings as typed on the CLI (``io.quake_problem.Options``), None
+    when not given; ``problem_text`` is the problem file without its ``[survey]`` table,
+    ``problem_file`` its path (named in messages). ``key`` is the run key.
+    """
+
+    key: str
+    problem_text: str | None = None
+    problem_file: str | None = None
+    axes: str | None = None
+    length_scale: str | None = None
+    time_scale: str | None = None
+    amplitude_scale: str | None = None
+    units: str | None = None
+    rate: str | None = None
+    home_alpha_deg: str | None = None
+    record_window: str | None = None
+    no_search: bool = False
+
+    def options(self, files: list[str], problem: str | None) -> Any:
+        """``io.quake_problem.Options`` for these record files and problem path."""
+        from capaman_opt.io.quake_problem import Options
+
+        return Options(
+            records=files, problem=problem, axes=self.axes, length_scale=self.length_scale,
+            time_scale=self.time_scale, amplitude_scale=self.amplitude_scale, units=self.units, rate=self.rate,
+            home_alpha_deg=self.home_alpha_deg, record_window=self.record_window, no_search=self.no_search,
+        )  # fmt: skip
+
+
+def base_row(rset: RecordSet, status: str = "", error: str = "") -> dict:
+    """The row of a set before (or without) its check: every column empty but record and set."""
+    row: dict[str, Any] = dict.fromkeys(COLUMNS)
+    row.update(record=rset.record, set=rset.id, status=status, error=error)
+    comps = [c.channel for c in rset.components if c.channel]
+    if comps:
+        row["components"] = ";".join(comps)
+    return row
+
+
+def killed_row(rset: RecordSet, message: str) -> dict:
+    """The row of a set whose task killed two workers (Dask's ``KilledWorker``)."""
+    row = base_row(rset, "killed", f"the set killed two workers (out of memory, or a crash): {message}")
+    row.update(elapsed_s=None, worker=None, error_kind="killed")
+    return row
+
+
+# --------------------------------------------------------------------------- the engine
+@dataclass
+class Progress:
+    """Where a survey stands: sets done (reused + computed) of ``total``, errors, time, estimate."""
+
+    done: int
+    total: int
+    reused: int
+    errors: int
+    elapsed_s: float
+    eta_s: float | None
+    last: str = ""
+
+
+@contextlib.contextmanager
+def dask_client(workers: int | None = None, scheduler: str | None = None) -> Iterator[Any]:
+    """A Dask client: a running cluster at ``scheduler``, else a ``LocalCluster`` of ``workers`` processes.
+
+    ``workers`` None: the machine's cores; 0: no worker process, the tasks run in this
+    process (an in-process cluster with one thread: debugging, tests). The local
+    scheduler marks a task that killed two workers as failed (``allowed-failures = 1``);
+    a running cluster keeps its own setting (see the README).
+    """
+    import dask
+    from distributed import Client, LocalCluster
+
+    if scheduler:
+        try:
+            client = Client(scheduler, timeout="20s")
+        except (OSError, TimeoutError) as e:
+            raise InputError(f"cannot reach the Dask scheduler at {scheduler}: {e}", key="--scheduler") from None
+        try:
+            yield client
+        finally:
+            client.close()
+        return
+    n = (os.cpu_count() or 1) if workers is None else workers
+    quiet = logging.getLogger("distributed")
+    level = quiet.level
+    quiet.setLevel(logging.ERROR)  # the cluster's start and stop chatter (its workers: silence_logs)
+    try:
+        with dask.config.set({"distributed.scheduler.allowed-failures": 1}):
+            # a random dashboard port: other surveys (or users) on this machine may hold 8787
+            cluster = LocalCluster(
+                n_workers=max(n, 1), processes=n > 0, threads_per_worker=1, dashboard_address=":0",
+                silence_logs=logging.ERROR,
+            )  # fmt: skip
+        try:
+            with Client(cluster) as client:
+                yield client
+        finally:
+            cluster.close()
+    finally:
+        quiet.setLevel(level)
+
+
+def run_survey(
+    client: Any,
+    spec: RunSpec,
+    sets: Sequence[RecordSet],
+    todo: Sequence[int],
+    on_row: Callable[[int, dict], None],
+    on_progress: Callable[[Progress], None] | None = None,
+    task: Callable[[RunSpec, RecordSet], dict] | None = None,
+    reused_errors: int = 0,
+) -> int:
+    """Submit the sets ``todo`` (indices into ``sets``), hand each row to ``on_row(index, row)`` as it finishes.
+
+    One task per set (``pure=False``, ``retries=1``); a set whose task killed two workers
+    gets a ``killed_row``, any other failure to return a row a ``failed`` row. Returns
+    the number of rows computed. ``task`` (default ``survey_task.run_set``) is replaceable
+    for tests (it must be picklable);
+    ``reused_errors`` counts the error rows among the reused ones, for the progress line.
+    """
+    from distributed import as_completed
+    from distributed.scheduler import KilledWorker
+
+    if task is None:
+        from capaman_opt.quake.survey_task import run_set as task
+
+    total = len(sets)
+    reused = total - len(todo)
+    t0 = time.perf_counter()
+    futures = {client.submit(task, spec, sets[i], pure=False, retries=1): i for i in todo}
+    done, errors = 0, reused_errors
+    for fut in as_completed(futures):
+        i = futures.pop(fut)
+        try:
+            row = fut.result()
+        except KilledWorker as e:
+            row = killed_row(sets[i], str(e))
+        except Exception as e:  # the task catches its own errors: this is Dask's (e.g. a result that cannot travel)
+            row = base_row(sets[i], "failed", f"task failed: {type(e).__name__}: {e}")
+            row.update(elapsed_s=None, worker=None, error_kind="exception")
+        done += 1
+        errors += row.get("status") != "ok"
+        on_row(i, row)
+        if on_progress is not None:
+            el = time.perf_counter() - t0
+            left = len(todo) - done
+            on_progress(Progress(reused + done, total, reused, errors, el, el / done * left if left else 0.0,
+                                 sets[i].id))  # fmt: skip
+    return done

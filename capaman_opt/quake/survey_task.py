@@ -1,0 +1,304 @@
+"""The survey's task: one record set read and checked on a worker, as one row (``quake.survey``'s engine runs it).
+
+:func:`run_set` reads the set's files through the io layer (``io.quake_problem.read``, the
+``quake check`` reader), picks the set's channels and axes, runs ``quake.runs.run_check``
+and turns the report into one row (:func:`check_row`: the columns of
+``quake.survey.COLUMNS``). It never raises: any exception becomes a row with
+``status = "failed"``, ``error_kind`` "input" (the input's fault: an answer, reused on
+resume) or "exception" (computed again on resume), and the message in ``error``.
+
+Per worker process, what does not depend on the record is made once per run key
+(:func:`worker_setup`, a bounded module-level cache): the problem file as the quake
+reader needs it, the ``Model`` (its compiled Functions and mapped caches), and the
+default home pose of each one-axis set (``choose_home`` with one mapped axis maximises
+that axis' room, which does not depend on the record: ``quake check``'s own choice). Sets
+with several axes choose their home per record, as ``quake check`` does.
+
+Extra figures beyond the report: the peaks of the record as read (integrated from rest,
+unprocessed) against the processed ones; the binding limit of each scale search, by one
+check just beyond the scale found; the peaks and the ``feasible_except_*`` flags of the
+motor sizing (``quake.sizing``).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+import traceback
+from collections import OrderedDict
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from capaman_opt.errors import InputError
+from capaman_opt.limits import DEG
+from capaman_opt.quake import ground
+from capaman_opt.quake.feasibility import check
+from capaman_opt.quake.home import HomeChoice, choose_home, resolve_home
+from capaman_opt.quake.mapping import to_platform
+from capaman_opt.quake.processing import Similitude, integrate
+from capaman_opt.quake.runs import CheckRun, QuakeJob, run_check
+from capaman_opt.quake.survey import AXES, RecordSet, RunSpec, base_row, event_station
+
+_COLUMNS_BY_AXIS = [(q, u) for q, u in (("a", "mps2"), ("v", "mps"), ("d", "m"))]
+_MOTOR = ("torque", "speed", "torque_speed")
+
+
+@dataclass
+class WorkerSetup:
+    """A worker process's set-up for one run key: the problem as parsed, the Model, one-axis homes."""
+
+    problem: Any
+    model: Any = None
+    homes: dict[tuple, HomeChoice] = field(default_factory=dict)
+
+
+_SETUPS: OrderedDict[str, WorkerSetup] = OrderedDict()
+_SETUPS_MAX = 4  # run keys kept per process (a worker serves one survey at a time, usually)
+
+
+def worker_setup(spec: RunSpec) -> WorkerSetup:
+    """This process's set-up for ``spec.key`` (made on first use, the least recent dropped beyond 4).
+
+    The problem travels as text (a remote worker may not see the client's files) and is
+    parsed here once, under its own file name, so that messages name it as the user does.
+    """
+    from capaman_opt.io import problem_file
+
+    s = _SETUPS.get(spec.key)
+    if s is not None:
+        _SETUPS.move_to_end(spec.key)
+        return s
+    problem = None
+    if spec.problem_text is not None:
+        problem = problem_file.loads(spec.problem_text, Path(spec.problem_file or "problem.toml"))
+    s = _SETUPS[spec.key] = WorkerSetup(problem)
+    while len(_SETUPS) > _SETUPS_MAX:
+        _SETUPS.popitem(last=False)
+    return s
+
+
+@dataclass
+class _SurveyJob(QuakeJob):
+    """A ``QuakeJob`` whose default home of a one-axis set comes from the worker's cache.
+
+    ``prepare`` is ``QuakeJob.prepare`` with that one change; it keeps the motion and
+    home it made (``last``) for the row's figures and the binding-limit checks.
+    """
+
+    homes: dict = field(default_factory=dict)
+    last: tuple | None = None
+
+    def prepare(self) -> tuple:
+        motion = ground.prepare(self.records, self.axes, self.processing, self.window)
+        if self.home is None and len(motion.axes) == 1:
+            key = (motion.axes, self.ik_cond_max)
+            if key not in self.homes:
+                self.homes[key] = choose_home(self.model, self.limits, motion.axes, None, ik_cond_max=self.ik_cond_max)
+            home = self.homes[key]
+        else:
+            home = resolve_home(motion, self.model, self.limits, self.home, self.ik_cond_max)
+        self.last = (motion, home)
+        return motion, home, self.target(motion, home, self.rate_hz)
+
+
+def _select(records: list, rset: RecordSet, job_axes: Any) -> tuple[list, Any]:
+    """The set's channels (in the set's order) and their axes; the run's axes when the set gives none."""
+    if not any(c.channel is not None or c.axes for c in rset.components):
+        return records, job_axes
+    picked, axes = [], []
+    for c in rset.components:
+        chans = [r for r in records if r.source == c.file]
+        if c.channel is not None:
+            want = c.channel.strip().lower()
+            chans = [r for r in chans if r.component.strip().lower() == want]
+            if not chans:
+                have = ", ".join(repr(r.component) for r in records if r.source == c.file) or "none"
+                raise InputError(f"{c.shown}: no channel {c.channel!r} (channels: {have})")
+        if c.axes and len(c.axes) != len(chans):
+            raise InputError(
+                f"{c.shown}: {len(c.axes)} axes given for {len(chans)} channel(s) "
+                f"({', '.join(r.component for r in chans)}); give one per channel, '-' to skip one"
+            )
+        picked.extend(chans)
+        axes.extend(c.axes or [None] * len(chans))
+    if all(a is None for a in axes):
+        return picked, job_axes
+    return picked, [None if a in (None, "-") else a for a in axes]
+
+
+def relabel(msg: str, setup: WorkerSetup | None, spec: RunSpec, rset: RecordSet | None = None) -> str:
+    """A message with the set's absolute paths named as the user gave them."""
+    for c in rset.components if rset is not None else ():
+        msg = msg.replace(c.file, c.shown)
+    return msg
+
+
+def read_job(spec: RunSpec, rset: RecordSet, setup: WorkerSetup | None = None) -> _SurveyJob:
+    """The quake job of one set: its files read, its channels and axes picked, the worker's Model and homes."""
+    from capaman_opt.io import quake_problem
+
+    setup = setup or worker_setup(spec)
+    job = quake_problem.read(spec.options(rset.files, None), problem=setup.problem)
+    records, axes = _select(list(job.records), rset, job.axes)
+    if setup.model is None:
+        setup.model = job.model  # the same problem text gives the same model: the first one serves every set
+    kw = {f.name: getattr(job, f.name) for f in fields(QuakeJob)}
+    kw.update(records=records, axes=axes, model=setup.model, name=rset.id)
+    return _SurveyJob(**kw, homes=setup.homes)
+
+
+def run_set(spec: RunSpec, rset: RecordSet) -> dict:
+    """The task: one record set checked, as one row (never raises; a failure is a row with ``error``)."""
+    t0 = time.perf_counter()
+    row = base_row(rset)
+    setup = None
+    try:
+        setup = worker_setup(spec)
+        job = read_job(spec, rset, setup)
+        run = run_check(job)
+        row.update(check_row(job, run))
+        row["status"] = "ok"
+    except Exception as e:  # one bad set never stops a survey: the message is the row's answer
+        row["status"] = "failed"
+        row["error_kind"] = "input" if isinstance(e, InputError) else "exception"
+        row["error"] = relabel(str(e) or type(e).__name__, setup, spec, rset)
+        if not isinstance(e, InputError):  # a bug, not the input: say where
+            tb = traceback.extract_tb(e.__traceback__)[-1] if e.__traceback__ else None
+            at = f" (at {Path(tb.filename).name}:{tb.lineno})" if tb else ""
+            row["error"] = f"{type(e).__name__}: {row['error']}{at}"
+    row["elapsed_s"] = time.perf_counter() - t0
+    row["worker"] = _worker_name()
+    return row
+
+
+def _worker_name() -> str:
+    try:
+        from distributed import get_worker
+
+        return str(get_worker().address)
+    except (ImportError, ValueError):
+        return f"pid {os.getpid()}"
+
+
+# --------------------------------------------------------------------------- the row
+def _fin(x: Any) -> float | None:
+    return float(x) if x is not None and math.isfinite(float(x)) else None
+
+
+def _pct_removed(processed: float | None, raw: float | None) -> float | None:
+    if processed is None or not raw:
+        return None
+    return 100.0 * (1.0 - processed / raw)
+
+
+def _raw_peaks(records: list, motion: Any, comps: list[dict]) -> tuple[float, float, float]:
+    """Largest peak |a|, |v|, |d| over the mapped components as read (the check's window, integrated from rest)."""
+    n, dt = len(motion.t), motion.dt
+    i0 = int(round(motion.t0 / dt))
+    pa = pv = pd = 0.0
+    j = 0
+    for c in comps:
+        while j < len(records) and not (records[j].source == c["file"] and records[j].component == c["component"]):
+            j += 1
+        if j == len(records):
+            break
+        a = c["sign"] * np.asarray(records[j].accel[i0 : i0 + n], float)
+        v, d = integrate(a, dt)
+        pa, pv, pd = (max(p, float(np.max(np.abs(x)))) for p, x in ((pa, a), (pv, v), (pd, d)))
+        j += 1
+    return pa, pv, pd
+
+
+def _binding(job: _SurveyJob, motion: Any, home: HomeChoice, sim: Similitude) -> str | None:
+    """The name of the worst violated limit at ``sim`` (one check, stopped at the first IK failure)."""
+    tg = to_platform(motion, sim, home, rate_hz=job.rate_hz, ramp=job.ramp)
+    qc = check(tg, job.model, job.limits, ik_cond_max=job.ik_cond_max, max_failures=0)
+    return qc.violations[0].check.name if qc.violations else None
+
+
+def _search_figures(job: _SurveyJob, rep: dict, motion: Any, home: HomeChoice) -> dict:
+    """max_length_scale, min_time_scale and the limits that bind them (one check just beyond each)."""
+    out: dict[str, Any] = {k: _fin(rep[k]) if rep.get(k) is not None else None
+                           for k in ("max_length_scale", "min_time_scale")}  # fmt: skip
+    if not job.search:
+        return out
+    ml, mt = rep.get("max_length_scale_search") or {}, rep.get("min_time_scale_search") or {}
+    if ml.get("infeasible_at") is not None:
+        sim = Similitude(length_scale=ml["infeasible_at"], time_scale=job.time_rule)
+        out["binding_limit"] = _binding(job, motion, home, sim)
+    if mt.get("infeasible_at") is not None:
+        sim = Similitude(length_scale=job.similitude.resolved_length_scale(), time_scale=mt["infeasible_at"])
+        out["time_binding_limit"] = _binding(job, motion, home, sim)
+    if out["max_length_scale"] is None:
+        out["error"] = f"no feasible length scale: {rep.get('max_length_scale_reason')}"
+    return out
+
+
+def _motor_figures(run: CheckRun, limits: Any) -> dict:
+    """Peaks at the given scales and which limits hold without the motor's (sizing, see ``quake.sizing``)."""
+    qc = run.check
+    out: dict[str, Any] = {}
+    whole = qc.evaluation is not None and bool(qc.valid.all())
+
+    def holds(without: tuple[str, ...]) -> bool:
+        return whole and all(c.ok for c in qc.checks if c.name not in without)
+
+    out["feasible_except_torque"] = holds(("torque",))
+    out["feasible_except_speed"] = holds(("speed",))
+    out["feasible_any_motor"] = holds(_MOTOR)
+    line = limits.stall_torque is not None and limits.no_load_speed is not None
+    out["feasible_except_line"] = holds(("torque_speed",)) if line else None
+    if not whole:
+        return out
+    ev = qc.evaluation
+    tau, w = np.abs(ev.tau), np.abs(ev.traj.alpha_dot)
+    out["peak_torque_Nm"] = float(np.max(tau))
+    out["peak_speed_degps"] = float(np.max(w)) / DEG
+    out["peak_stroke_m"] = float(np.max(np.abs(ev.s)))
+    if line:
+        u = w / limits.no_load_speed
+        # |tau| <= stall (1 - |w| / no_load) at every sample: the least stall torque, at this no-load speed
+        out["stall_torque_needed_Nm"] = float(np.max(tau / (1.0 - u))) if np.all(u < 1.0) else None
+    return out
+
+
+def check_row(job: _SurveyJob, run: CheckRun) -> dict:
+    """The row's figures from a set's check: the record's own, the verdict, the peaks, the searches."""
+    rep = run.report
+    motion, home = job.last
+    row: dict[str, Any] = {}
+    comps = rep["records"]
+    ev, st = "", ""
+    for c in comps:
+        ev, st = event_station(c.get("description", ""), c.get("component", ""))
+        if ev or st:
+            break
+    row.update(event=ev, station=st, components=";".join(c["component"] for c in comps),
+               axes=";".join(c["axis"] for c in comps), npts=len(motion.t), dt_s=motion.dt,
+               duration_s=float(motion.t[-1]))  # fmt: skip
+    peaks = motion.peaks()
+    for q, u in _COLUMNS_BY_AXIS:
+        key = {"a": "accel_mps2", "v": "vel_mps", "d": "disp_m"}[q]
+        vals = {a: p[key] for a, p in peaks.items()}
+        for a in AXES:
+            row[f"pg{q}_{a}_{u}"] = _fin(vals[a]) if a in vals else None
+        row[f"pg{q}_{u}"] = _fin(max(vals.values()))
+    raw = _raw_peaks(job.records, motion, comps)
+    for (q, u), r in zip(_COLUMNS_BY_AXIS, raw, strict=True):
+        row[f"pg{q}_raw_{u}"] = r
+        row[f"pg{q}_removed_pct"] = _pct_removed(row[f"pg{q}_{u}"], r)
+    sim = rep["similitude"]
+    row.update(length_scale=sim["length_scale"], time_scale=sim["time_scale"], feasible=bool(rep["feasible"]))
+    viol = run.check.violations or (run.table.violations if run.table is not None else [])
+    row["worst_limit"] = viol[0].check.name if viol else None
+    row.update(_motor_figures(run, job.limits))
+    row.update(_search_figures(job, rep, motion, home))
+    row["details"] = {"home_alpha_deg": home.to_dict()["alpha_deg"], "home_how": home.how,
+                      "verdict": rep.get("verdict", []),
+                      "max_length_scale_reason": rep.get("max_length_scale_reason"),
+                      "min_time_scale_reason": rep.get("min_time_scale_reason")}  # fmt: skip
+    return row
