@@ -140,6 +140,8 @@ def _resampled(
         raise InputError(
             f"{rate_hz:g} Hz gives fewer than 4 samples over the {t[-1]:.4g} s of table time", key="rate_hz"
         )
+    if rate_hz * float(t[1] - t[0]) >= 1.0 - 1e-9:
+        return _upsampled(t, disp, vel, acc, rate_hz)
     cols = []
     for x in (disp, vel, acc):
         out = []
@@ -150,6 +152,29 @@ def _resampled(
     disp, vel, acc = cols
     disp[0], vel[0] = 0.0, 0.0  # the processed record starts at rest; resampling keeps it there
     return tn, disp, vel, acc
+
+
+def _upsampled(
+    t: np.ndarray, disp: np.ndarray, vel: np.ndarray, acc: np.ndarray, rate_hz: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The target on a finer grid by quintic Hermite interpolation of (disp, vel, acc) together.
+
+    An anti-aliasing resampler applied to each history separately leaves a small ripple near
+    the old Nyquist frequency in the displacement (microns), which the crank angles inherit and
+    which, differentiated twice, contradicts the acceleration the table also carries (and that
+    a drive following the angles would play). The piecewise quintic through the samples'
+    displacement, velocity and acceleration has exactly those derivatives: nothing is added.
+    """
+    from scipy.interpolate import BPoly
+
+    n = int(math.floor((t[-1] - t[0]) * rate_hz + 1e-9)) + 1
+    tn = t[0] + np.arange(n) / rate_hz
+    out = [np.empty((n, disp.shape[1])) for _ in range(3)]
+    for j in range(disp.shape[1]):
+        poly = BPoly.from_derivatives(t, np.column_stack([disp[:, j], vel[:, j], acc[:, j]]))
+        for k in range(3):
+            out[k][:, j] = poly(tn, nu=k) if k else poly(tn)
+    return tn, out[0], out[1], out[2]
 
 
 def _with_ramp(
