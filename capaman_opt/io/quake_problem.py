@@ -36,6 +36,7 @@ from capaman_opt.model.model import Model
 from capaman_opt.model.params import Robot
 from capaman_opt.quake.defaults import DEFAULT_LIMITS, IK_COND_MAX, SCALE_TOL
 from capaman_opt.quake.fit import FitSettings
+from capaman_opt.quake.ground import parse_axes
 from capaman_opt.quake.processing import ProcessingSettings, Similitude
 from capaman_opt.quake.runs import QuakeJob
 
@@ -223,6 +224,17 @@ class _Quake:
             raise self.sec.error("axes", f'expected a list of axis names or "x,y,z", got {raw!r}')
         return raw
 
+    def check_axes(self, axes: Any, opts: Options, records: list[Record]) -> None:
+        """Refuse bad axes now, where they were written (the file's line, or --axes)."""
+        if axes is None:
+            return
+        try:
+            parse_axes(axes, len(records), [r.component for r in records])
+        except InputError as e:
+            if opts.axes is not None:
+                raise InputError(e.message, key="--axes") from None
+            raise self.sec.locate(e, "axes") from None
+
     def similitude(self, opts: Options) -> tuple[Similitude, float | None]:
         L = self.get("length_scale", cli_number(opts.length_scale, "--length-scale"), "number", positive=True)
         T = self.get("time_scale", cli_number(opts.time_scale, "--time-scale"), "number", positive=True)
@@ -281,6 +293,7 @@ def read(opts: Options, problem: Problem | None = None) -> QuakeJob:
     }
     if q.sec is not None:
         q.sec.finish()
+    q.check_axes(kw["axes"], opts, records)
     kw["processing"] = processing_settings(problem)
     if problem is not None:
         limits, source = (problem.limits, "problem") if problem.limits is not None else (DEFAULT_LIMITS, "default")

@@ -23,3 +23,33 @@ def test_fit_cross_field_error_names_its_key() -> None:
     with pytest.raises(InputError) as err:
         fit_settings(Section(src, "quake.fit", {"window_s": 2.0, "overlap_s": 2.0}))
     assert (err.value.table, err.value.key, err.value.line) == ("quake.fit", "overlap_s", 3)
+
+
+def test_a_bad_axis_names_its_file_line_or_flag(tmp_path) -> None:
+    from testdata import RECORDS
+
+    from capaman_opt.errors import InputError
+    from capaman_opt.io import quake_problem
+
+    rec = RECORDS / "RSN6_IMPVALL.I_I-ELC180.AT2"
+    p = tmp_path / "p.toml"
+    p.write_text(f'name = "p"\n[quake]\nrecords = ["{rec}"]\naxes = "w"\n')
+    with pytest.raises(InputError) as e:
+        quake_problem.read(quake_problem.Options(records=[], problem=str(p)))
+    assert (e.value.file, e.value.line, e.value.table, e.value.key) == (str(p), 4, "quake", "axes")
+    assert "unknown axis 'w'" in str(e.value)
+    with pytest.raises(InputError) as e:
+        quake_problem.read(quake_problem.Options(records=[str(rec)], axes="x,y"))
+    assert e.value.key == "--axes" and "2 axes given but the records have 1 component" in str(e.value)
+
+
+def test_a_displacement_file_is_refused_in_the_users_words() -> None:
+    from testdata import RECORDS
+
+    from capaman_opt.errors import InputError
+    from capaman_opt.io.records import read_record
+
+    with pytest.raises(InputError) as e:
+        read_record(RECORDS / "RSN6_IMPVALL.I_I-ELC180.DT2")
+    msg = str(e.value)
+    assert "displacement" in msg and ".AT2" in msg and "read_peer_series" not in msg

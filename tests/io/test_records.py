@@ -138,7 +138,8 @@ def test_dt2_displacement(name, npts):
 
 
 def test_dt2_is_not_acceleration():
-    with pytest.raises(InputError, match=r"line 3: .*displacement.*read_peer_series"):
+    # in the user's words (issue 9): what the file is and what to give instead, no internal function name
+    with pytest.raises(InputError, match=r"line 3: .*displacement.*give its \.AT2 instead"):
         read_at2(SHARED / "RSN6_IMPVALL.I_I-ELC180.DT2")
     with pytest.raises(InputError, match="displacement"):
         read_record(SHARED / "RSN6_IMPVALL.I_I-ELC180.DT2")

@@ -167,8 +167,9 @@ def _parse_peer(txt: _Text, units: str | None, kind: str | None) -> _Series:
     if kind is not None and _CANONICAL[unit][1] != kind:
         raise _fail(
             name,
-            f"header gives {_CANONICAL[unit][1]} units {unit!r}, expected {kind} "
-            "(read velocity/displacement files with read_peer_series)",
+            f"header gives {_CANONICAL[unit][1]} units {unit!r}, expected {kind}: this is a PEER "
+            f"{_CANONICAL[unit][1]} history (.VT2/.DT2), not a record to reproduce; give its .AT2 instead "
+            "(a .DT2 beside the .AT2 is read for the displacement comparison)",
             found_line or None,
         )
 
