@@ -28,7 +28,6 @@ from capaman_opt import timing
 from capaman_opt.errors import InfeasibleError, SolverError
 from capaman_opt.io import export, problem_file
 from capaman_opt.io.timing_problem import from_problem
-from capaman_opt.plots import timing as timing_plots
 from capaman_opt.timing import OBJECTIVE_UNITS as UNITS
 
 from . import out_dir
@@ -97,6 +96,14 @@ def limit_table(checks: list) -> list[str]:
     return rows
 
 
+def solver_words(stats: dict) -> str:
+    """How the final solve went: IPOPT's iterations, or the reachability pass (with its interior point)."""
+    t = stats.get("solve_s", 0)
+    if stats.get("solver", "IPOPT") == "IPOPT":
+        return f"{stats.get('iterations')} IPOPT iterations in {t:.3g} s"
+    return f"{stats.get('solver')} and {stats.get('iterations')} interior-point iterations in {1e3 * t:.3g} ms"
+
+
 def record(problem: problem_file.Problem, res: timing.TimingResult, rate_hz: float, samples: int | None) -> dict:
     """The JSON record of a timing result."""
     d = res.to_dict()
@@ -134,14 +141,14 @@ def run(args: argparse.Namespace) -> int:
     d = out_dir(args.out, name)
     write = res.schedule is not None and (res.optimal or args.force)
     if write:
+        from capaman_opt.plots import timing as timing_plots  # matplotlib: only when there is something to draw
+
         rate = problem.export.rate_hz
         ev = tp.model.evaluate(res.sample_rate(rate))
         cols = export.trajectory_columns(ev)
         label = f"{name}: {res.objective}" + ("" if res.optimal else " (NOT OPTIMAL)")
-        lim = tp.limits
         # Render the figures before writing anything: a plotting failure then leaves DIR untouched.
-        export.save_figure(d / "timing.png", lambda: timing_plots.timing_figure(res, lim, label))
-        export.save_figure(d / "phase_plane.png", lambda: timing_plots.phase_figure(res, f"{label}: phase plane"))
+        timing_plots.draw_files(d, res, tp.limits, label)
         export.write_csv(d / "crank_table.csv", cols)
         export.write_json(d / "crank_table.json", record(problem, res, rate, ev.traj.n))
     if res.optimal:
@@ -153,10 +160,8 @@ def run(args: argparse.Namespace) -> int:
                 f" (initial, {ini.label}: {ini.objective_value:.6g}{unit}, "
                 f"{100 * (res.objective_value / ini.objective_value - 1):+.2f} %)"
             )
-        print(
-            f"{name}: {res.objective} = {res.objective_value:.6g}{unit}{cmp}; duration {res.duration:.6g} s; "
-            f"{res.stats.get('iterations')} IPOPT iterations in {res.stats.get('solve_s', 0):.3g} s"
-        )
+        print(f"{name}: {res.objective} = {res.objective_value:.6g}{unit}{cmp}; duration {res.duration:.6g} s; "
+              + solver_words(res.stats))  # fmt: skip
         if res.binding:
             print("  binding: " + "; ".join(res.binding))
         print(f"  wrote {d / 'crank_table.csv'}, crank_table.json, timing.png, phase_plane.png")

@@ -11,7 +11,8 @@ transcription (SI and radians; the only place that knows the file's units and ke
                 ``grid_points`` (N intervals, default 200), ``zero_end_accel`` (default false),
                 ``samples_per_segment`` (cubic-times transcription, default 21).
 ``[solver]``    ``max_iter`` (default 3000), ``tol`` (default 1e-8), ``ipopt`` (a table passed
-                to IPOPT as is).
+                to IPOPT as is), ``min_time`` ("auto" | "pass" | "ipopt": how min_time is solved
+                on a path, see ``Transcription``).
 
 Errors of the domain objects carry their table and key; they are placed in the file here.
 """
@@ -29,13 +30,20 @@ from capaman_opt.limits import Limits
 from capaman_opt.model.model import Model
 from capaman_opt.motion import Cubic, Table
 from capaman_opt.timing.paths import CrankPath, LinearPath, MotionPath, SplinePath
-from capaman_opt.timing.problem import OBJECTIVES, CubicTimesProblem, Objective, TimingProblem, Transcription
+from capaman_opt.timing.problem import (
+    MIN_TIME_SOLVERS,
+    OBJECTIVES,
+    CubicTimesProblem,
+    Objective,
+    TimingProblem,
+    Transcription,
+)  # fmt: skip
 
 DEG = math.pi / 180.0
 PATH_KEYS = ("waypoints_deg", "shape", "file")
 OBJECTIVE_KEYS = ("kind", "weight_time", "weight_torque")
 TIMING_KEYS = ("duration_s", "max_duration_s", "grid_points", "zero_end_accel", "samples_per_segment")
-SOLVER_KEYS = ("max_iter", "tol", "ipopt")
+SOLVER_KEYS = ("max_iter", "tol", "ipopt", "min_time")
 X = TypeVar("X")
 
 
@@ -92,8 +100,9 @@ def _solver(problem: Problem) -> dict:
         isinstance(k, str) and isinstance(v, (int, float, str)) and not isinstance(v, bool) for k, v in ipopt.items()
     ):
         raise sv.error("ipopt", "expected a table of IPOPT options (name = number or string)")
+    min_time = sv.string("min_time", "auto", choices=MIN_TIME_SOLVERS)
     sv.finish()
-    return {"max_iter": max_iter, "tol": tol, "ipopt": tuple(ipopt.items())}
+    return {"max_iter": max_iter, "tol": tol, "ipopt": tuple(ipopt.items()), "min_time": min_time}
 
 
 def _path(problem: Problem) -> CrankPath:

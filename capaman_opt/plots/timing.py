@@ -9,17 +9,37 @@ limits can be met at each sigma). Units on every axis.
 
 from __future__ import annotations
 
-import matplotlib
+from pathlib import Path
+from typing import TYPE_CHECKING
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
+import numpy as np
 
-from capaman_opt.limits import Limits  # noqa: E402
-from capaman_opt.timing import TimingResult  # noqa: E402
+from capaman_opt.limits import Limits
+from capaman_opt.timing import TimingResult
+
+if TYPE_CHECKING:  # matplotlib is imported when a figure is made (it takes a third of a second)
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
 
 COLORS = ("tab:blue", "tab:orange", "tab:green")
+DPI = 110
+
+
+def _figure(**kw) -> Figure:
+    from matplotlib.figure import Figure
+
+    return Figure(**kw)  # no pyplot: nothing to register or close, and a lighter import
+
+
+def save_png(path: Path, fig: Figure) -> None:
+    """Write a figure as PNG atomically (Agg)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    from capaman_opt.io.export import atomic_open
+
+    FigureCanvasAgg(fig)
+    with atomic_open(Path(path), "wb") as fh:
+        fig.savefig(fh, format="png", dpi=DPI)
 
 
 def timing_figure(result: TimingResult, limits: Limits | None = None, title: str = "") -> Figure:
@@ -39,7 +59,10 @@ def timing_figure(result: TimingResult, limits: Limits | None = None, title: str
         raise ValueError("timing_figure: the result has no motion to plot")
     ev = result.evaluation
     ini = result.initial.evaluation if result.initial is not None else None
-    fig, axs = plt.subplots(3, 1, figsize=(10, 10.5), sharex=True, constrained_layout=True)
+    fig = _figure(figsize=(10, 10.5))
+    axs = fig.subplots(3, 1, sharex=True)
+    # Fixed margins and legend places: the automatic ones re-measure every text and line (most of the render).
+    fig.subplots_adjust(left=0.08, right=0.98, top=0.93, bottom=0.11, hspace=0.18)
     series = (
         ("(a) crank angles", "alpha (deg)", lambda e: np.degrees(e.traj.alpha)),
         ("(b) crank speeds", "alpha_dot (deg/s)", lambda e: np.degrees(e.traj.alpha_dot)),
@@ -59,9 +82,12 @@ def timing_figure(result: TimingResult, limits: Limits | None = None, title: str
         _limit_lines(axs[2], limits.torque, "torque limit")
         if limits.stall_torque is not None and limits.stall_torque != limits.torque:
             _limit_lines(axs[2], limits.stall_torque, "stall torque", ls=":")
-    axs[0].legend(fontsize=7, ncol=3, loc="best")
-    axs[2].legend(fontsize=7, ncol=3, loc="best")
-    axs[-1].set_xlabel("t (s)")
+    entries: dict[str, object] = {}
+    for a in (axs[2], axs[1]):  # crank lines and torque limits, then the speed limit
+        for h, lab in zip(*a.get_legend_handles_labels(), strict=True):
+            entries.setdefault(lab, h)
+    fig.legend(list(entries.values()), list(entries), fontsize=7, ncol=5, loc="lower center", frameon=False)
+    axs[-1].set_xlabel("t (s)", labelpad=1)
     label = result.initial.label if result.initial is not None else ""
     sub = (
         f"optimal ({result.objective}, {result.duration:.4g} s, solid) vs initial ({label}, "
@@ -73,7 +99,7 @@ def timing_figure(result: TimingResult, limits: Limits | None = None, title: str
     return fig
 
 
-def _limit_lines(a: plt.Axes, value: float | None, label: str, ls: str = "-.") -> None:
+def _limit_lines(a: Axes, value: float | None, label: str, ls: str = "-.") -> None:
     if value is None:
         return
     for s in (1, -1):
@@ -93,7 +119,9 @@ def phase_figure(result: TimingResult, title: str = "") -> Figure:
     A matplotlib Figure; when the result has no phase plane (per-crank times, whose
     crank-space path depends on the timing), a figure saying so.
     """
-    fig, a = plt.subplots(figsize=(10, 5.5), constrained_layout=True)
+    fig = _figure(figsize=(10, 5.5))
+    a = fig.subplots()
+    fig.subplots_adjust(left=0.08, right=0.98, top=0.88, bottom=0.1)
     ph = result.phase
     if ph is None:
         a.text(0.5, 0.5, "no phase plane: with per-crank segment times the path itself depends on the timing",
@@ -125,3 +153,9 @@ def phase_figure(result: TimingResult, title: str = "") -> Figure:
     a.legend(fontsize=8, loc="upper right")
     a.set_title((title or "phase plane") + (f"\n{ph.note}" if ph.note else ""), fontsize=9, loc="left")
     return fig
+
+
+def draw_files(folder: Path, result: TimingResult, limits: Limits | None, label: str) -> None:
+    """Render ``timing.png`` and ``phase_plane.png`` of a result into ``folder`` (atomic writes)."""
+    save_png(Path(folder) / "timing.png", timing_figure(result, limits, label))
+    save_png(Path(folder) / "phase_plane.png", phase_figure(result, f"{label}: phase plane"))

@@ -7,7 +7,9 @@ Two problems, one result type, one driver (``solve``):
    b(sigma) = sigma_dot^2 and a(sigma) = sigma_ddot (Verscheure et al., IEEE TAC 54(10),
    2009) the torques are linear in (a, b); torque, speed and acceleration limits are then
    linear, the time and the torque-squared integral convex, so min-time and min-torque
-   problems under a duration bound are convex and IPOPT finds their global optimum.
+   problems under a duration bound are convex and IPOPT finds their global optimum. Where
+   every row is a half-plane in neighbouring (b_i, b_i+1), least time (and least peak torque)
+   needs no general NLP solver: ``path_pass`` solves them in O(N) per iteration.
 2. **The paper's cubic timing, optimised** (``CubicTimesProblem``, the cubic-times
    method): the cubic law through waypoints with its segment durations (shared or per
    crank) as variables.
@@ -19,6 +21,10 @@ Modules, one role each:
 ``coefficients``  tau = m a + c b + g along a path, the maximum velocity curve;
 ``schedules``     the grid and the timings (``motion.Motion`` objects, with the third derivative);
 ``path_nlp``, ``path_method``    the (a, b) transcription and the path method;
+``path_pass``     its solves without IPOPT where they are exact: min_time (and min_peak_torque under
+                  a duration bound) on constant-a grids under torque, speed, acceleration limits;
+``reach``         the reachability pass (TOPP-RA's controllable sets and greedy profile), compiled;
+``chain``         the exact least time from that profile: an interior point on tridiagonal systems;
 ``cubic_nlp``, ``cubic_method``  the cubic-times NLPs and method;
 ``constraints``   the limit rows both methods share: bounds, failing and binding rows in words;
 ``method``        the method protocol and one solve's ``Solution``;

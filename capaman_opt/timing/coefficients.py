@@ -20,6 +20,7 @@ import casadi as ca
 import numpy as np
 
 from capaman_opt.limits import Limits, torque_bound, within
+from capaman_opt.model import compiled
 from capaman_opt.model.model import Model
 from capaman_opt.timing.cache import BoundedCache
 from capaman_opt.timing.paths import CrankPath
@@ -29,7 +30,8 @@ COEF_NAMES = ("g", "m", "c", "dg", "dm", "dc")
 
 
 def _coef_function(model: Model) -> tuple[ca.Function, BoundedCache]:
-    """(alpha, alpha', alpha'', alpha''') -> g, m, c and their sigma-derivatives, from ``model.tau_fun``."""
+    """(alpha, alpha', alpha'', alpha''') -> g, m, c and their sigma-derivatives, from ``model.tau_fun``
+    (compiled to C, as the model's own numeric Functions are)."""
     if model not in _COEF:
         al, d1, d2, d3 = (ca.SX.sym(n, 3) for n in ("alpha", "d1", "d2", "d3"))
         z = ca.SX.zeros(3)
@@ -45,11 +47,13 @@ def _coef_function(model: Model) -> tuple[ca.Function, BoundedCache]:
             "path_coefficients", [al, d1, d2, d3], [g, m0 - g, c0 - g, dg, dm, dc],
             ["alpha", "d1", "d2", "d3"], list(COEF_NAMES),
         )  # fmt: skip
-        _COEF[model] = (f, BoundedCache(8))
+        _COEF[model] = (compiled.compile_function(f) if model.compiled else f, BoundedCache(8))
     return _COEF[model]
 
 
-def path_coefficients(model: Model, path: CrankPath, sigma: np.ndarray, side: np.ndarray | None = None) -> dict:
+def path_coefficients(
+    model: Model, path: CrankPath, sigma: np.ndarray, side: np.ndarray | None = None, rates: bool = True
+) -> dict:
     """Coefficients of tau = m a + c b + g along a path.
 
     Parameters
@@ -57,20 +61,27 @@ def path_coefficients(model: Model, path: CrankPath, sigma: np.ndarray, side: np
     model : the model.
     path : the path.
     sigma : (n,) path parameters; ``side`` (n,) -1/+1 for one-sided values at breakpoints.
+    rates : also the sigma-derivatives of g, m, c (for jerk and torque-rate limits).
 
     Returns
     -------
     dict of (n, 3) arrays: ``alpha``, ``d1``, ``d2``, ``d3`` (path derivatives, rad),
-    ``g``, ``m``, ``c`` (N m) and ``dg``, ``dm``, ``dc`` (their sigma-derivatives, N m).
+    ``g``, ``m``, ``c`` (N m) and, with ``rates``, ``dg``, ``dm``, ``dc`` (their
+    sigma-derivatives, N m). Evaluated by compiled code (the model's torques: three calls
+    without ``rates``), so a few microseconds per point.
     """
-    f, mapped = _coef_function(model)
     sigma = np.atleast_1d(np.asarray(sigma, float))
     al, d1, d2, d3 = path.derivs(sigma) if side is None else path.side_derivs(sigma, side)
-    n = len(sigma)
-    out = mapped.get(n, lambda: f.map(n, "serial"))(al.T, d1.T, d2.T, d3.T)
     res = {"alpha": al, "d1": d1, "d2": d2, "d3": d3}
-    for name, v in zip(COEF_NAMES, out, strict=True):
-        res[name] = np.array(v).T
+    if not rates:
+        z = np.zeros_like(al)
+        g = model.torques(al, z, z)
+        res.update(g=g, m=model.torques(al, z, d1) - g, c=model.torques(al, d1, d2) - g)
+        return res
+    f, mapped = _coef_function(model)
+    n = len(sigma)
+    out = compiled.buffer_call(mapped.get(n, lambda: f.map(n, "serial")), [al, d1, d2, d3], n)
+    res.update(zip(COEF_NAMES, out, strict=True))
     return res
 
 
@@ -137,7 +148,7 @@ def max_feasible_b(coef: dict, limits: Limits, iters: int = 50) -> np.ndarray:
     ----------
     coef : ``path_coefficients`` at n points.
     limits : the limits (SI).
-    iters : bisection steps.
+    iters : bisection steps (0: the scan only, enough to tell where no b is feasible).
 
     Returns
     -------
@@ -147,7 +158,10 @@ def max_feasible_b(coef: dict, limits: Limits, iters: int = 50) -> np.ndarray:
     """
     n = len(coef["g"])
     scan = np.concatenate([[0.0], np.logspace(-6, 10, 97)])
-    ok = np.stack([feasible(coef, limits, np.full(n, b)) for b in scan], axis=1)
+    # Every scan value at every point in one call (the points repeated, scan value by scan value).
+    keys = ("g", "m", "c", "d1", "d2")
+    tiled = {k: np.tile(coef[k], (len(scan), 1)) for k in keys}
+    ok = feasible(tiled, limits, np.repeat(scan, n)).reshape(len(scan), n).T
     last = len(scan) - 1 - np.argmax(ok[:, ::-1], axis=1)  # largest feasible scan value
     unbounded = ok[:, -1]
     lo = scan[last]
@@ -177,10 +191,9 @@ def least_feasible_duration(model: Model, schedule, limits: Limits) -> float | N
         return bool(np.all(within(limits, t, **values)))
 
     grid = np.logspace(-8, 8, 161)
-    flags = [ok(s) for s in grid]
-    if not flags[0] or all(flags):
+    j = next((k for k, s in enumerate(grid) if not ok(s)), None)  # the first stretch that fails ends the scan
+    if j is None or j == 0:
         return None
-    j = flags.index(False)
     lo, hi = grid[j - 1], grid[j]
     for _ in range(60):
         mid = math.sqrt(lo * hi)

@@ -184,14 +184,16 @@ def _infeasible(reasons: list[str], kind: str, **kw: Any) -> TimingResult:
 
 def _failed(r: _Run, sol: Solution) -> TimingResult:
     """The result of a solve that did not converge: IPOPT's status and the worst rows at its last iterate."""
-    words = failure_words(sol, lambda info: r.m.describe_row(info, sol))
     status = Status.INFEASIBLE if "Infeasible" in sol.return_status else Status.NOT_CONVERGED
-    msg = (
-        f"{'infeasible' if status is Status.INFEASIBLE else 'not converged'}: IPOPT stopped with "
-        f"{sol.return_status} after {sol.iterations} iterations ({sol.kind})"
-    )
-    if words:
-        msg += "; worst constraints at the last iterate: " + ", ".join(words)
+    head = "infeasible" if status is Status.INFEASIBLE else "not converged"
+    if sol.words is not None:  # a solve without IPOPT says itself what failed
+        words = list(sol.words)
+        msg = f"{head}: the {sol.solver} found no timing ({sol.kind}): " + "; ".join(words)
+    else:
+        words = failure_words(sol, lambda info: r.m.describe_row(info, sol))
+        msg = f"{head}: IPOPT stopped with {sol.return_status} after {sol.iterations} iterations ({sol.kind})"
+        if words:
+            msg += "; worst constraints at the last iterate: " + ", ".join(words)
     res = TimingResult(
         status, msg, r.kind, binding=words, stats=sol.stats(**r.extra), initial=r.initial, min_duration=r.t_min
     )
@@ -221,8 +223,7 @@ def _finish(r: _Run, sol: Solution, ev: Evaluation, checks: list[LimitCheck]) ->
         status = Status.OPTIMAL
         msg = (
             f"optimal: {obj.kind} = {value:.6g} {obj.unit}".rstrip()
-            + f", duration {sched.duration:.6g} s (IPOPT {sol.return_status}, {sol.iterations} iterations, "
-            f"{sol.solve_s:.3g} s)"
+            + f", duration {sched.duration:.6g} s ({_solver_words(sol)})"
         )
     return TimingResult(
         status, msg, obj.kind, binding=binding, objective_value=value, duration=sched.duration,
@@ -231,13 +232,19 @@ def _finish(r: _Run, sol: Solution, ev: Evaluation, checks: list[LimitCheck]) ->
     )  # fmt: skip
 
 
+def _solver_words(sol: Solution) -> str:
+    if sol.solver == "IPOPT":
+        return f"IPOPT {sol.return_status}, {sol.iterations} iterations, {sol.solve_s:.3g} s"
+    return f"{sol.solver}, {sol.solve_s:.3g} s"
+
+
 def _phase(r: _Run, sched) -> PhasePlane | None:
     """The phase plane of a timing on a crank-space path (None for per-crank times)."""
     path = r.m.path
     if path is None:
         return None
     sig = np.union1d(np.linspace(0.0, 1.0, 801), path.waypoint_sigma)
-    coef = path_coefficients(r.pb.model, path, sig)
+    coef = path_coefficients(r.pb.model, path, sig, rates=False)
     ini = r.initial
     return PhasePlane(
         sig, sched.b_of_sigma(sig), ini.schedule.b_of_sigma(sig) if ini else np.full_like(sig, np.nan),

@@ -15,6 +15,25 @@ from capaman_opt.timing.problem import Progress, Transcription
 from capaman_opt.timing.schedules import Schedule
 
 
+class RowTable:
+    """The constraint rows of a solve without an NLP (the reachability pass), explained as an NLP's.
+
+    Parameters
+    ----------
+    rows : the rows (``nlp.Rows``, in the layout the NLP would have).
+    build_s : what it took to make the solver ready (s).
+    """
+
+    def __init__(self, rows: nlp.Rows, build_s: float = 0.0) -> None:
+        self.rows = rows
+        self.ng = rows.n
+        self.build_s = build_s
+
+    def explain(self, row: int) -> RowInfo:
+        """The family, crank and point of one row."""
+        return self.rows.explain(row)
+
+
 @dataclass
 class Solution:
     """One NLP solve of a method: the outcome, the bounds it had, and the timing it gives.
@@ -23,19 +42,23 @@ class Solution:
     ----------
     outcome : what IPOPT returned (``capaman_opt.nlp.Outcome``).
     lbg, ubg : the row bounds of the solve.
-    nlp : the solver (its rows explain themselves).
+    nlp : the solver, or the rows of a solve without one (they explain themselves).
     schedule : the timing of the solution, None when it has none (non-finite, zero duration).
     kind : the objective solved for ("min_time", ...).
     build_s : time it took to build the solver (once per structure).
+    solver : "IPOPT" or "reachability pass".
+    words : why a solve without IPOPT failed, in the user's terms (None: from the rows).
     """
 
     outcome: nlp.Outcome
     lbg: np.ndarray
     ubg: np.ndarray
-    nlp: nlp.NLP
+    nlp: nlp.NLP | RowTable
     schedule: Schedule | None
     kind: str
     build_s: float
+    solver: str = "IPOPT"
+    words: list[str] | None = None
 
     @property
     def success(self) -> bool:
@@ -54,7 +77,7 @@ class Solution:
 
     @property
     def solve_s(self) -> float:
-        """IPOPT's wall time (s)."""
+        """The solver's wall time (s)."""
         return float(self.outcome.stats.get("t_wall_total", self.outcome.solve_s))
 
     @property
@@ -81,6 +104,7 @@ class Solution:
             "solve_s": self.solve_s,
             "build_s": self.build_s,
             "solver_objective": self.f,
+            "solver": self.solver,
         }
         d.update(extra)
         return d

@@ -1,4 +1,5 @@
-"""The path method: retime a fixed path alpha(sigma) in the (a, b) form (``path_nlp``).
+"""The path method: retime a fixed path alpha(sigma) in the (a, b) form (``path_nlp``; min_time and
+min_peak_torque without IPOPT where ``path_pass`` is exact).
 
 Where a limit is exceeded between grid points on the dense check, the driver tightens it
 on the grid and solves again from the previous solution (``restart``).
@@ -12,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from capaman_opt.nlp import RowInfo
+from capaman_opt.timing import path_pass
 from capaman_opt.timing.coefficients import path_coefficients
 from capaman_opt.timing.constraints import (
     FAMILY_WORDS,
@@ -75,7 +77,8 @@ class PathMethod:
         self.pts = constraint_points(self.grid)
         g = self.grid
         self.sig_p = g.sigma[self.pts.ip] + g.h[self.pts.ip] * self.pts.theta
-        self.coef = path_coefficients(self.model, self.path, self.sig_p, self.pts.side)
+        rates = bool(self.flags & {"jerk", "torque_rate"})
+        self.coef = path_coefficients(self.model, self.path, self.sig_p, self.pts.side, rates=rates)
 
     def energy_coefficients(self) -> dict:
         """Path coefficients at the Gauss points of the torque-squared integral (once)."""
@@ -83,7 +86,7 @@ class PathMethod:
         if self._energy is None:
             ep, _, _ = energy_points(self.grid)
             sig = self.grid.sigma[ep.ip] + self.grid.h[ep.ip] * ep.theta
-            self._energy = path_coefficients(self.model, self.path, sig)
+            self._energy = path_coefficients(self.model, self.path, sig, rates=False)
         return self._energy
 
     def params(self, pn: PathNLP) -> np.ndarray:
@@ -104,24 +107,31 @@ class PathMethod:
             b["speed"] = (-np.inf, b["speed"][1] ** 2)
         return fill_bounds(pn.nlp.rows, pn.nlp.ng, b)
 
-    def xbounds(self, pn: PathNLP) -> tuple[np.ndarray, np.ndarray]:
-        """lbx, ubx: b >= 0 (0 at stops), the speed limit at the nodes on constant-a grids, peaks >= 0."""
-        g, n, nx = self.grid, self.grid.n, pn.nlp.nx
-        lbx, ubx = np.full(nx, -np.inf), np.full(nx, np.inf)
-        lbx[: n + 1] = 0.0
-        if self.limits.speed is not None and pn.speed_bound:
-            # Constant-a grids: b is linear between nodes, so the speed limit at both sides
-            # of every node is exact, and it is a bound on b there.
+    def node_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds on b at the nodes (1/s^2): >= 0, 0 at stops, and on constant-a grids the speed limit.
+
+        (On constant-a grids b is linear between nodes, so the speed limit at both sides of
+        every node is exact, and it is a bound on b there.)
+        """
+        g, n = self.grid, self.grid.n
+        lb, ub = np.zeros(n + 1), np.full(n + 1, np.inf)
+        if self.limits.speed is not None and not np.any(g.types == LINEAR):
             vmax = (self.limits.speed * (1 - self.tight["speed"])) ** 2
             d1sq = np.max(self.coef["d1"] ** 2, axis=1)
             with np.errstate(divide="ignore"):
                 bmax = np.where(d1sq > 0, vmax / d1sq, np.inf)
             at_node = self.pts.theta != 0.5
             node = self.pts.ip + (self.pts.theta == 1)
-            ub = np.full(n + 1, np.inf)
             np.minimum.at(ub, node[at_node], bmax[at_node])
-            ubx[: n + 1] = ub / self.bs
-        ubx[: n + 1][g.stop] = 0.0
+        ub[g.stop] = 0.0
+        return lb, ub
+
+    def xbounds(self, pn: PathNLP) -> tuple[np.ndarray, np.ndarray]:
+        """lbx, ubx: ``node_bounds`` on b (scaled), peaks >= 0."""
+        n, nx = self.grid.n, pn.nlp.nx
+        lbx, ubx = np.full(nx, -np.inf), np.full(nx, np.inf)
+        lb, ub = self.node_bounds()
+        lbx[: n + 1], ubx[: n + 1] = lb / self.bs, ub / self.bs
         lbx[n + 1 + 2 * len(pn.ilin) :] = 0.0  # peak copies
         return lbx, ubx
 
@@ -163,8 +173,15 @@ class PathMethod:
     def solve(
         self, kind: str, dur: tuple[float, float] | None, start: Any, progress: Progress | None, phase: str
     ) -> Solution:
-        """Solve the NLP of ``kind`` from a start ``(b, x)``."""
+        """Solve the NLP of ``kind`` from a start ``(b, x)``: without IPOPT where ``path_pass`` is exact."""
         self.prepare()
+        if path_pass.applies(self, kind):
+            sol = (
+                path_pass.min_time(self, phase, progress) if kind == "min_time"
+                else path_pass.min_peak(self, dur, start[0], phase, progress)
+            )  # fmt: skip
+            if sol is not None:
+                return sol
         pn = path_nlp(self.grid, kind, self.flags, dur is not None, self.tr.ipopt_options())
         lbg, ubg = self.bounds(pn, dur)
         lbx, ubx = self.xbounds(pn)
@@ -195,7 +212,7 @@ class PathMethod:
             return None
 
     def restart(self, sol: Solution) -> Any:
-        return sol.schedule.b, sol.x
+        return sol.schedule.b, (sol.x if sol.solver == "IPOPT" else None)
 
     def stretched(self, sol: Solution, duration: float) -> Any | None:
         return sol.schedule.b * (sol.schedule.duration / duration) ** 2, None

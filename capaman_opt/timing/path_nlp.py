@@ -325,6 +325,40 @@ class _Builder:
         return E if self.kind == "min_torque_squared" else self.scale[2] * T + self.scale[3] * E
 
 
+# Row families linear in the variables: they add nothing to the Hessian of the Lagrangian.
+LINEAR_FAMILIES = frozenset({"torque", "speed", "accel", "peak_pos", "peak_neg", "peak_chain", "b_mid", "dynamics"})
+
+
+def derivatives(x: ca.SX, p: ca.SX, f: ca.SX, rows: nlp.Rows, linear_f: bool) -> dict:
+    """``nlpsol`` options with the constraint Jacobian and the Lagrangian's Hessian built here.
+
+    CasADi's own would differentiate the whole graph: the Jacobian by forward sweeps, as many
+    as there are variables because of the dense duration row; the Hessian through every row,
+    although most are linear. Here each family's Jacobian is its own (the duration row a
+    gradient, by one reverse sweep), and the Hessian takes the nonlinear rows and the
+    objective only: the same matrices, built several times faster. No multipliers of the
+    parameters are needed (``calc_lam_p``).
+    """
+    g = rows.g()
+    n = x.numel()
+    lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", g.numel())
+    jac, lag = [], ca.SX(1, 1) if linear_f else lam_f * f
+    for fam in rows.families():
+        s = rows.slice(fam)
+        e = g[s.start : s.stop]
+        jac.append(ca.gradient(e, x).T if e.numel() == 1 else ca.jacobian(e, x))
+        if fam not in LINEAR_FAMILIES:
+            lag = lag + ca.dot(lam_g[s.start : s.stop], e)
+    hess = ca.triu(ca.hessian(lag, x)[0]) if lag.nnz() else ca.SX(n, n)
+    names = ["x", "p", "lam_f", "lam_g"]
+    return {
+        "calc_lam_p": False,
+        "no_nlp_grad": True,
+        "jac_g": ca.Function("nlp_jac_g", [x, p], [g, ca.vertcat(*jac)], ["x", "p"], ["g", "jac_g_x"]),
+        "hess_lag": ca.Function("nlp_hess_l", [x, p, lam_f, lam_g], [hess], names, ["triu_hess_gamma_x_x"]),
+    }
+
+
 def _build(grid: Grid, kind: str, flags: frozenset, duration_row: bool, ipopt: dict) -> PathNLP:
     bld = _Builder(grid, kind, flags)
     bld.limit_rows()
@@ -334,7 +368,8 @@ def _build(grid: Grid, kind: str, flags: frozenset, duration_row: bool, ipopt: d
     if duration_row:
         bld.add("duration", T)
     f = bld.objective(T, dt)
-    solver = nlp.NLP("timing", ca.vertcat(*bld.xs), f, ca.vertcat(*bld.plist), bld.rows, ipopt)
+    x, p = ca.vertcat(*bld.xs), ca.vertcat(*bld.plist)
+    solver = nlp.NLP("timing", x, f, p, bld.rows, ipopt, derivatives(x, p, f, bld.rows, kind == "min_peak_torque"))
     linear = bool(np.any(grid.types == LINEAR))
     energy = kind in ("min_torque_squared", "weighted")
     return PathNLP(solver, bld.names, bld.ilin, speed_bound=not linear, energy=energy)

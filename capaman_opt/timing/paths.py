@@ -9,7 +9,6 @@ time / its duration).
 from __future__ import annotations
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 
 from capaman_opt.errors import InputError
 from capaman_opt.motion import Motion, Trajectory
@@ -138,6 +137,25 @@ class LinearPath(CrankPath):
         )
 
 
+def clamped_spline(s: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Coefficients (K-1, 4, m) of the C2 cubic spline through (s_j, w_j) with zero end slopes:
+    on [s_j, s_j+1], w(x) = sum_k c[j, k] (x - s_j)^k (the interpolant of SciPy's
+    ``CubicSpline(bc_type="clamped")``, without importing SciPy)."""
+    h = np.diff(s)
+    delta = np.diff(w, axis=0) / h[:, None]
+    k = len(s)
+    A, rhs = np.zeros((k, k)), np.zeros_like(w)
+    A[0, 0] = A[-1, -1] = 1.0  # clamped: slope 0 at both ends
+    for j in range(1, k - 1):  # continuity of the second derivative at interior knots
+        A[j, j - 1 : j + 2] = h[j], 2 * (h[j - 1] + h[j]), h[j - 1]
+        rhs[j] = 3 * (h[j] * delta[j - 1] + h[j - 1] * delta[j])
+    m = np.linalg.solve(A, rhs)
+    hh = h[:, None]
+    c2 = (3 * delta - 2 * m[:-1] - m[1:]) / hh
+    c3 = (m[:-1] + m[1:] - 2 * delta) / hh**2
+    return np.stack([w[:-1], m[:-1], c2, c3], axis=1)
+
+
 class SplinePath(CrankPath):
     """A C2 cubic spline through the waypoints (chord-length sigma), clamped (zero slope) at the ends."""
 
@@ -146,12 +164,21 @@ class SplinePath(CrankPath):
 
     def __init__(self, waypoints: np.ndarray, where: str = "[path]") -> None:
         w, s = _waypoints(waypoints, where)
-        self.spline = CubicSpline(s, w, axis=0, bc_type="clamped")
+        self.coef = clamped_spline(s, w)
         super().__init__(w, s, [0.0, 1.0], s)
 
     def derivs(self, sigma: np.ndarray) -> tuple[np.ndarray, ...]:
         x = np.clip(np.asarray(sigma, float), 0.0, 1.0)
-        return tuple(self.spline(x, nu) for nu in range(4))
+        s = self.waypoint_sigma
+        j = np.clip(np.searchsorted(s, x, side="right") - 1, 0, len(s) - 2)
+        t = (x - s[j])[:, None]
+        c0, c1, c2, c3 = (self.coef[j, k] for k in range(4))
+        return (
+            c0 + t * (c1 + t * (c2 + t * c3)),
+            c1 + t * (2 * c2 + t * 3 * c3),
+            2 * c2 + 6 * c3 * t,
+            6 * c3 + 0 * t,
+        )
 
 
 class MotionPath(CrankPath):

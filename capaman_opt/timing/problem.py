@@ -25,6 +25,7 @@ OBJECTIVE_UNITS = {"min_time": "s", "min_torque_squared": "N^2 m^2 s", "min_peak
 # The limits that a timing moves (the others depend on the geometry only).
 TIMING_LIMITS = ("torque", "speed", "accel", "stall_torque", "jerk", "torque_rate")
 Progress = Callable[[dict], None]
+MIN_TIME_SOLVERS = ("auto", "pass", "ipopt")
 
 
 class Status(enum.Enum):
@@ -95,6 +96,10 @@ class Transcription:
         values between grid points).
     max_iter, tol : IPOPT iteration limit and tolerance.
     ipopt : further IPOPT options, passed as is.
+    min_time : how min_time is solved on a path: "pass" (the reachability pass, exact and
+        O(N), where the limits are torque, speed and acceleration on constant-a grids;
+        IPOPT elsewhere), "ipopt", or "auto" (default): the pass, unless IPOPT settings
+        (``max_iter``, ``tol``, ``ipopt``) are given, which ask for IPOPT.
     """
 
     grid_points: int = 200
@@ -104,8 +109,13 @@ class Transcription:
     max_iter: int = 3000
     tol: float = 1e-8
     ipopt: tuple[tuple[str, Any], ...] = ()
+    min_time: str = "auto"
 
     def __post_init__(self) -> None:
+        if self.min_time not in MIN_TIME_SOLVERS:
+            raise InputError(
+                f"{self.min_time!r} is not one of {', '.join(MIN_TIME_SOLVERS)}", table="solver", key="min_time"
+            )
         if self.grid_points < 8:
             raise InputError(f"expected at least 8, got {self.grid_points}", table="timing", key="grid_points")
         if self.samples_per_segment < 5:
@@ -114,6 +124,11 @@ class Transcription:
             )
         if self.dense_per_interval < 10:
             raise InputError("the dense check needs at least 10 samples per interval", key="dense_per_interval")
+
+    @property
+    def ipopt_tuned(self) -> bool:
+        """IPOPT settings differ from the defaults (``max_iter``, ``tol`` or ``ipopt`` given)."""
+        return (self.max_iter, self.tol, tuple(self.ipopt)) != (3000, 1e-8, ())
 
     def ipopt_options(self) -> dict:
         """The IPOPT options of this transcription (quiet: progress comes from the callback)."""

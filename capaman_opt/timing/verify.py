@@ -4,6 +4,8 @@ and the dense check of a solved timing against every limit."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from capaman_opt.limits import LimitCheck, Limits, check, sentence, violations
@@ -21,6 +23,22 @@ def _static_evaluation(model: Model, alpha: np.ndarray, t: np.ndarray) -> Evalua
     return model.evaluate(Trajectory(t, alpha, z, z.copy()))
 
 
+class _Where(Sequence):
+    """Words for the samples of a path, made only for the one a message names."""
+
+    def __init__(self, path: CrankPath, sigma: np.ndarray, waypoints: bool) -> None:
+        self.path, self.sigma, self.waypoints = path, sigma, waypoints
+
+    def __len__(self) -> int:
+        return len(self.sigma)
+
+    def __getitem__(self, i: int | slice) -> str | list[str]:
+        if isinstance(i, slice):
+            return [self[j] for j in range(*i.indices(len(self)))]
+        w = self.path.where(float(self.sigma[i]))
+        return w.removeprefix("at ") if self.waypoints else f"the path {w}"
+
+
 def check_geometry(model: Model, path: CrankPath, limits: Limits, n: int = 2000) -> list[str]:
     """Check what no timing can change: reachability and the geometric limits along the path.
 
@@ -35,10 +53,7 @@ def check_geometry(model: Model, path: CrankPath, limits: Limits, n: int = 2000)
     table = f"[{path.table}]"
     for label, sigma in (("waypoints", path.waypoint_sigma), ("path", np.linspace(0.0, 1.0, n))):
         alpha = path.derivs(sigma)[0]
-        words = [path.where(float(s)) for s in sigma]
-        model.require_reachable(
-            alpha, [w.removeprefix("at ") if label == "waypoints" else f"the path {w}" for w in words], table
-        )
+        model.require_reachable(alpha, _Where(path, sigma, label == "waypoints"), table)
     sigma = np.union1d(np.linspace(0.0, 1.0, n), path.waypoint_sigma)
     ev = _static_evaluation(model, path.derivs(sigma)[0], sigma)
     broken = violations([c for c in check(ev, limits) if c.name in GEOMETRIC])
@@ -72,7 +87,7 @@ def static_words(model: Model, path: CrankPath, limits: Limits) -> list[str]:
 
 def mvc_words(path: CrankPath, coef: dict, sig: np.ndarray, limits: Limits, at_stop: np.ndarray) -> list[str]:
     """Points where no (a, b) meets the limits (b = 0 where the grid stops the path)."""
-    bmax = max_feasible_b(coef, limits)
+    bmax = max_feasible_b(coef, limits, iters=0)  # only whether some b is feasible: no bisection
     bad = np.flatnonzero((bmax < 0) | (at_stop & ~feasible(coef, limits, np.zeros(len(sig)))))
     if bad.size == 0:
         return []

@@ -186,3 +186,21 @@ def test_progress_line_rewrites_in_place_on_a_terminal() -> None:
         text = stream.getvalue()
         assert ("\r" in text) is expect_cr
         assert text.count("\n") == 1 and "iter    4" in text
+
+
+@pytest.mark.parametrize(("solver", "expect"), [("", "reachability pass"), ('min_time = "ipopt"', "IPOPT")])
+def test_solver_min_time_chooses_the_least_time_solver(tmp_path: Path, capsys, solver: str, expect: str) -> None:
+    p = write(tmp_path, VERTICAL.format(kind="min_time", timing="grid_points = 100") + f"[solver]\n{solver}\n")
+    assert cli.main(["optimise", str(p), "--out", str(tmp_path / "o")]) == 0
+    rec = json.loads((tmp_path / "o" / "crank_table.json").read_text())
+    assert rec["solver"]["solver"] == expect
+    assert rec["problem"]["document"].get("solver", {}).get("min_time", "auto") in ("auto", "ipopt")
+    out = capsys.readouterr().out
+    assert ("interior-point iterations" in out) == (expect == "reachability pass")
+
+
+def test_solver_min_time_refuses_other_values(tmp_path: Path, capsys) -> None:
+    p = write(tmp_path, VERTICAL.format(kind="min_time", timing="") + '[solver]\nmin_time = "greedy"\n')
+    assert cli.main(["optimise", str(p), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "'greedy' is not allowed" in err and str(p) in err
