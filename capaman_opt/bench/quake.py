@@ -1,17 +1,31 @@
-"""Earthquake benchmarks for ``capaman-opt bench``: figures printed, never asserted.
+"""Earthquake benchmarks for ``capaman-opt bench``: each figure beside its anchor from the same run.
 
-- ``quake check`` end to end (processing, home pose, target, IK + inverse dynamics +
-  every limit) on a 30 s record sampled at 50 Hz and at 200 Hz;
-- the max_length_scale search on the 50 Hz record;
-- ``quake fit`` on a 10 s record window.
+Nothing is asserted (machines are shared and noisy): each line gives the figure, the
+anchor measured in the same run (the CasADi VM path, the previous algorithm, a cold
+cache) or the issue's target, and the ratio. The records are the package's own (El Centro
+1940, 100 Hz), so the benchmark runs from a plain install:
 
-The records are El Centro 1940 180 (the copy embedded in the package, 100 Hz),
-cut to 30 s and resampled in record time to 50 Hz and 200 Hz, so the benchmark runs
-from a clean clone.
+- **IK over a record**: the compiled Newton (``Model.inverse``) against the same solve on
+  CasADi's virtual machine;
+- **home-pose choice**: the batched, cached search against the one-ray-at-a-time search it
+  replaced (same rays, same answer), cold and warm (target 0.1 s);
+- **a time-scale search step**: with the record's IK reused against solving it again;
+- **quake check end to end** (a fresh ``capaman-opt`` process, both scale searches): the
+  41 s record at its own rate (target 2 s) and a 90 s record at 0.005 s (180 and 270
+  components back to back, resampled to 200 Hz; targets 5 s, 500 MB), each against the same
+  command on the VM path in one process (``CAPAMAN_OPT_JIT=0 CAPAMAN_OPT_FORK=0``);
+- **quake fit end to end**: the shipped 10 s window (target 5 s) with the compiled problems in
+  the cache against a cold cache (everything compiled first); with ``quick`` off, the whole
+  90 s record (target 2 min).
 """
 
 from __future__ import annotations
 
+import math
+import os
+import subprocess
+import sys
+import tempfile
 import time
 from collections.abc import Callable
 from importlib import resources
@@ -19,92 +33,252 @@ from pathlib import Path
 
 import numpy as np
 
-from capaman_opt import quake
-from capaman_opt.io.records import Record, read_record
-from capaman_opt.model.model import Evaluation, Model
-from capaman_opt.motion import Trajectory
-from capaman_opt.quake import fit as quake_fit
-from capaman_opt.quake.processing import Similitude, resample
+from capaman_opt.model.model import Model
 
 LENGTH_SCALE = 0.25  # the horizontal problem's scale (time scale 0.5)
 
 
-def _record(rate_hz: float, duration_s: float) -> Record:
-    path = Path(str(resources.files("capaman_opt") / "data" / "records" / "RSN6_IMPVALL.I_I-ELC180.AT2"))
-    r = read_record(path)[0]
-    n = int(round(duration_s / r.dt)) + 1
-    t = r.dt * np.arange(n)
-    tn, a = resample(t, np.asarray(r.accel[:n]), rate_hz)
-    return Record(a, 1.0 / rate_hz, r.source, r.component, r.units, r.description, r.header)
+def _record_path(component: str = "180") -> Path:
+    return Path(str(resources.files("capaman_opt") / "data" / "records" / f"RSN6_IMPVALL.I_I-ELC{component}.AT2"))
 
 
-def _timed(f: Callable[[], object]) -> tuple[object, float]:
-    t0 = time.perf_counter()
-    out = f()
-    return out, time.perf_counter() - t0
+def _problem_path(name: str) -> Path:
+    """A shipped problem file (the repository's ``problems/``), or None-like missing path."""
+    return Path(__file__).resolve().parents[2] / "problems" / f"{name}.toml"
 
 
-def run_check(print_line: Callable[[str], None], model: Model, rate_hz: float, duration_s: float = 30.0) -> None:
-    """One ``quake check`` end to end, with the share of each stage."""
-    rec = _record(rate_hz, duration_s)
-    limits = quake.DEFAULT_LIMITS
-    motion, t_proc = _timed(lambda: quake.prepare([rec], ["x"]))
-    home, t_home = _timed(lambda: quake.resolve_home(motion, model, limits, None))
-    target, t_tgt = _timed(lambda: quake.to_platform(motion, Similitude(LENGTH_SCALE), home))
-    qc, t_chk = _timed(lambda: quake.check(target, model, limits))
-    # the IK and inverse-dynamics shares, measured again on their own
-    _, t_ik = _timed(lambda: model.inverse(target.positions(), alpha0=target.home_alpha))
-    tr = Trajectory(target.t, qc.alpha, qc.alpha_dot, qc.alpha_ddot)
-    ev, t_id = _timed(lambda: model.evaluate(tr))
-    assert isinstance(ev, Evaluation)
-    total = t_proc + t_home + t_tgt + t_chk
-    n = len(target.t)
+def _timed(f: Callable[[], object], repeat: int = 1) -> tuple[object, float]:
+    best, out = math.inf, None
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = f()
+        best = min(best, time.perf_counter() - t0)
+    return out, best
+
+
+def _cli(args: list[str], env: dict | None = None, repeat: int = 1) -> tuple[float, float, int]:
+    """Best wall time (s) and peak RSS (MB) of ``capaman-opt ARGS`` in a fresh process, and its exit code."""
+    best, rss, code = math.inf, 0.0, 0
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "capaman_opt.cli", *args], env={**os.environ, **(env or {})},
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        )  # fmt: skip
+        _, status, usage = os.wait4(proc.pid, 0)  # this child's own peak memory (the process, not its forks)
+        proc.returncode = code = os.waitstatus_to_exitcode(status)
+        best = min(best, time.perf_counter() - t0)
+        rss = max(rss, usage.ru_maxrss / 1024.0)
+    return best, rss, code
+
+
+VM = {"CAPAMAN_OPT_JIT": "0", "CAPAMAN_OPT_FORK": "0"}
+
+
+# ---------------------------------------------------------------------- in-process figures
+def _record_target(model: Model, seconds: float):  # -> (motion, home, target)
+    from capaman_opt import quake
+    from capaman_opt.io.records import read_record
+    from capaman_opt.quake.processing import Similitude
+
+    rec = read_record(_record_path())[0]
+    motion = quake.prepare([rec], ["x"], window_s=(0.0, seconds))
+    home = quake.resolve_home(motion, model, quake.DEFAULT_LIMITS, None)
+    return motion, home, quake.to_platform(motion, Similitude(LENGTH_SCALE), home)
+
+
+def run_ik(print_line: Callable[[str], None], seconds: float) -> None:
+    """The IK over a record's target: compiled against the VM, samples per second."""
+    fast, vm = Model(), Model(compiled=False)
+    _, _, target = _record_target(fast, seconds)
+    pos, a0 = target.positions(), target.home_alpha
+    fast.inverse(pos, alpha0=a0)
+    r1, t1 = _timed(lambda: fast.inverse(pos, alpha0=a0), 3)
+    r2, t2 = _timed(lambda: vm.inverse(pos, alpha0=a0), 1)
+    diff = float(np.max(np.abs(r1.alpha - r2.alpha)))  # type: ignore[union-attr]
+    n = len(pos)
     print_line(
-        f"quake check: {duration_s:g} s record at {rate_hz:g} Hz ({rec.n} samples, {n} table samples, L = "
-        f"{LENGTH_SCALE:g}): {total:.2f} s end to end = processing {t_proc:.3f} + home pose {t_home:.2f} + "
-        f"target {t_tgt:.3f} + check {t_chk:.2f} s (IK {t_ik:.2f} s, inverse dynamics {t_id:.2f} s, "
-        f"{n / t_chk:.3g} samples/s); verdict {'feasible' if qc.feasible else 'infeasible'}"
+        f"quake IK: {n} samples of a {seconds:g} s record: compiled {t1 * 1e3:.1f} ms ({t1 / n * 1e6:.2f} us/sample) "
+        f"vs CasADi VM {t2 * 1e3:.0f} ms: {t2 / t1:.1f}x; same angles to {diff:.1e} rad"
     )
 
 
-def run_search(print_line: Callable[[str], None], model: Model, rate_hz: float = 50.0) -> None:
-    """The max_length_scale search on the 30 s record."""
-    rec = _record(rate_hz, 30.0)
+def _rooms_one_ray_at_a_time(model: Model, limits, rays) -> list[float]:
+    """The search's rays solved one at a time, in chunks of 8 per IK call (the previous algorithm)."""
+    from capaman_opt.quake import home as H
+
+    return [H._ray_rooms(model, limits, [r], H.IK_COND_MAX)[0] for r in rays]
+
+
+def _home_line(axes: list[str], quick: bool) -> str:
+    """One axis set's home-pose figures (see ``run_home``)."""
+    from capaman_opt import quake
+    from capaman_opt.quake import home as H
+
     limits = quake.DEFAULT_LIMITS
-    motion = quake.prepare([rec], ["x"])
-    home = quake.resolve_home(motion, model, limits, None)
-    res, t = _timed(lambda: quake.max_length_scale(motion, model, limits, home))
-    print_line(
-        f"quake max_length_scale: 30 s record at {rate_hz:g} Hz: {res.value:.4g} in {len(res.trials)} checks, "
-        f"{t:.1f} s ({t / len(res.trials):.2f} s per check)"
+    dem = {"x": 0.10, "y": 0.06, "z": 0.02}
+    seen: list = []
+    orig = H.axis_rooms
+
+    def counting(model: Model, lim: object, rays: list, **kw: object) -> np.ndarray:
+        seen.append(list(rays))  # the rays the search asks for, in order
+        return orig(model, lim, rays, **kw)
+
+    model = Model()
+    H.axis_rooms = counting
+    try:
+        h, cold = _timed(lambda: quake.choose_home(model, limits, axes, dem))
+    finally:
+        H.axis_rooms = orig
+    _, warm = _timed(lambda: quake.choose_home(model, limits, axes, dem), 3)
+    one = Model()
+    one.direct(np.full((1, 3), 1.2))  # the libraries loaded, as for the first model
+    _, old = _timed(lambda: [_rooms_one_ray_at_a_time(one, limits, rays) for rays in seen])
+    vm = ""
+    if not quick:
+        vm_model = Model(compiled=False)
+        _, t_vm = _timed(lambda: [_rooms_one_ray_at_a_time(vm_model, limits, rays) for rays in seen])
+        vm = f", on the VM {t_vm:.2f} s ({t_vm / cold:.0f}x)"
+    return (
+        f"{','.join(axes)}: {cold:.3f} s cold (the same rays one at a time {old:.2f} s, {old / cold:.1f}x{vm}), "
+        f"{warm * 1e3:.1f} ms cached; home {math.degrees(h.alpha[0]):.2f} deg"  # type: ignore[union-attr]
     )
 
 
-def run_fit(print_line: Callable[[str], None], model: Model, window_s: float = 10.0) -> None:
-    """``quake fit`` on a record window where the full reproduction is not feasible (time scale 0.2)."""
-    rec = _record(100.0, window_s)
+def run_home(print_line: Callable[[str], None], quick: bool = False) -> None:
+    """The home-pose choice: batched and cached against the same rays one at a time (compiled, and on the VM)."""
+    lines = [_home_line(axes, quick) for axes in (["x"], ["x", "y", "z"])]
+    print_line("quake home pose (target 0.1 s): " + "; ".join(lines))
+
+
+def run_search_step(print_line: Callable[[str], None], seconds: float) -> None:
+    """A min_time_scale step with the record's IK reused against the same steps solving it again."""
+    from capaman_opt import quake
+    from capaman_opt.quake.feasibility import IKBase, check
+    from capaman_opt.quake.processing import Similitude
+
+    model = Model()
     limits = quake.DEFAULT_LIMITS
-    motion = quake.prepare([rec], ["x"])
-    home = quake.resolve_home(motion, model, limits, None)
-    target = quake.to_platform(motion, Similitude(LENGTH_SCALE, 0.2), home)
-    res, t = _timed(lambda: quake_fit.fit(target, model, limits))
-    fd = res.fidelity.get("x", {})
-    st = res.stats
+    motion, home, target = _record_target(model, seconds)
+    base = IKBase.of(check(target, model, limits))
+    res, t_new = _timed(lambda: quake.min_time_scale(motion, model, limits, home, length_scale=LENGTH_SCALE,
+                                                     reuse=base))  # fmt: skip
+    scales = [tr["scale"] for tr in res.trials]  # type: ignore[union-attr]
+
+    def again() -> None:
+        for T in scales:
+            tg = quake.to_platform(motion, Similitude(LENGTH_SCALE, T), home)
+            check(tg, model, limits, max_failures=0)
+
+    _, t_old = _timed(again)
+    n = len(scales)
     print_line(
-        f"quake fit: {window_s:g} s record window (L = {LENGTH_SCALE:g}, T = 0.2, {len(target.t)} samples, "
-        f"{target.t[-1]:.3g} s of table time): {t:.1f} s ({st.get('n_windows')} window(s), build "
-        f"{st.get('build_time_s', float('nan')):.1f} s, solve {st.get('solve_time_s', float('nan')):.1f} s), "
-        f"{res.status}; PGA ratio {fd.get('pga_ratio', float('nan')):.3f}, correlation "
-        f"{fd.get('correlation', float('nan')):.4f}, RMS error {100 * fd.get('rms_error_rel', float('nan')):.1f} %"
+        f"quake min_time_scale: {n} steps on a {seconds:g} s record ({len(target.t)} samples): "
+        f"{t_new / n * 1e3:.1f} ms a step with the IK reused vs {t_old / n * 1e3:.1f} ms solving it again "
+        f"({t_old / t_new:.1f}x); value {res.value:.4g}"  # type: ignore[union-attr]
     )
+
+
+# ---------------------------------------------------------------------- end to end
+FORTUNA = Path(__file__).resolve().parents[2] / "tests" / "data" / "records" / "ce89486SampleInput.v2"
+
+
+def _long_record(folder: Path, seconds: float = 90.0, rate_hz: float = 200.0) -> tuple[Path, str]:
+    """A ``seconds`` record at 1/rate_hz as CSV (accel in g), and what it is.
+
+    The CESMD record of the repository's tests (Fortuna 2022, 180 deg, 101 s at 0.01 s)
+    resampled when it is there; else El Centro 180 then 270 back to back (no 90 s record
+    ships with the package): fine for a check, but the join is no ground motion and a fit
+    window across it does not converge.
+    """
+    from capaman_opt.io.records import read_record
+    from capaman_opt.quake.processing import resample
+
+    if FORTUNA.is_file():
+        recs, what = [read_record(FORTUNA)[0]], "Fortuna 2022 180 deg"
+    else:
+        recs, what = [read_record(_record_path(c))[0] for c in ("180", "270")], "El Centro 180 + 270"
+    parts = [resample(r.dt * np.arange(r.n), np.asarray(r.accel, float), rate_hz)[1] for r in recs]
+    a = np.concatenate(parts)[: int(round(seconds * rate_hz)) + 1] / 9.80665
+    path = folder / f"record_{seconds:g}s_{rate_hz:g}hz.csv"
+    t = np.arange(a.size) / rate_hz
+    path.write_text("t_s,accel_g\n" + "".join(f"{ti:.6f},{ai!r}\n" for ti, ai in zip(t, a.tolist(), strict=True)))
+    return path, what
+
+
+def run_check_e2e(print_line: Callable[[str], None], quick: bool) -> None:
+    """``quake check`` from the shell: the 41 s record, and (full) a 90 s record at 0.005 s."""
+    with tempfile.TemporaryDirectory() as tmp:
+        rec = str(_record_path())
+        window = "0,5" if quick else "0,41"
+        args = ["quake", "check", rec, "--axes", "x", "--length-scale", str(LENGTH_SCALE), "--record-window",
+                window, "--out", f"{tmp}/c"]  # fmt: skip
+        _cli(args)  # libraries compiled and loaded once, as on a machine that has run a check before
+        t, mb, code = _cli(args, repeat=2 if quick else 3)
+        t_vm = _cli(args, VM)[0] if not quick else math.nan
+        vm = "" if quick else f"; the VM path in one process {t_vm:.2f} s ({t_vm / t:.1f}x)"
+        print_line(
+            f"quake check end to end: El Centro 180, {window.split(',')[1]} s at its own rate (100 Hz), both scale "
+            f"searches: {t:.2f} s, {mb:.0f} MB (target 2 s){vm}; exit {code}"
+        )
+        if quick:
+            return
+        long, what = _long_record(Path(tmp))
+        args = ["quake", "check", str(long), "--axes", "x", "--length-scale", str(LENGTH_SCALE), "--out", f"{tmp}/l"]
+        _cli(args)
+        t, mb, code = _cli(args, repeat=2)
+        t_vm, mb_vm, _ = _cli(args, VM)
+        print_line(
+            f"quake check end to end: {what}, 90 s at 0.005 s (18001 samples), both scale searches: {t:.2f} s, "
+            f"{mb:.0f} MB (targets 5 s, 500 MB); the VM path in one process {t_vm:.1f} s ({t_vm / t:.1f}x); exit {code}"
+        )
+
+
+def run_fit_e2e(print_line: Callable[[str], None], quick: bool) -> None:
+    """``quake fit`` from the shell: the shipped 10 s window cached vs cold; (full) the whole 90 s record.
+
+    ``quick``: a 2 s window, cached only (a smoke run).
+    """
+    problem = _problem_path("quake_elcentro_horizontal_fast")
+    with tempfile.TemporaryDirectory() as tmp:
+        if problem.is_file() and not quick:
+            args = ["quake", "fit", "--problem", str(problem), "--out", f"{tmp}/f"]
+        else:  # the same case from flags (an installed package has no problems/ folder)
+            args = ["quake", "fit", str(_record_path()), "--axes", "x", "--length-scale", "0.25", "--time-scale",
+                    "0.2", "--record-window", "0,2" if quick else "0,10", "--out", f"{tmp}/f"]  # fmt: skip
+        what = "2 s window" if quick else "10 s window (L 0.25, T 0.2, 1201 nodes)"
+        if quick:
+            _cli(args)
+            t, mb, code = _cli(args)
+            print_line(f"quake fit end to end: El Centro 180, {what}: {t:.2f} s, {mb:.0f} MB; exit {code}")
+            return
+        cold_env = {"CAPAMAN_OPT_CACHE": f"{tmp}/cache", "CAPAMAN_OPT_BACKGROUND_COMPILE": "0"}
+        t_cold, _, _ = _cli(args, cold_env)
+        _cli(args)
+        t, mb, code = _cli(args, repeat=2)
+        print_line(
+            f"quake fit end to end: El Centro 180, {what}: {t:.2f} s, {mb:.0f} MB (target 5 s) with the compiled "
+            f"problems cached; cold cache {t_cold:.1f} s ({t_cold / t:.1f}x); exit {code}"
+        )
+        if not FORTUNA.is_file():
+            print_line("quake fit end to end: the whole 90 s record: skipped (no 90 s ground motion in the package)")
+            return
+        long, what = _long_record(Path(tmp))
+        args = ["quake", "fit", str(long), "--axes", "x", "--length-scale", "0.25", "--time-scale", "0.2",
+                "--out", f"{tmp}/l"]  # fmt: skip
+        t, mb, code = _cli(args)
+        print_line(
+            f"quake fit end to end: {what}, the whole 90 s at its own rate (L 0.25, T 0.2: 18001 samples, 6 windows "
+            f"of 4001 nodes): {t:.0f} s, {mb:.0f} MB (target 2 min; the issue's run was killed after 15 min); "
+            f"exit {code}"
+        )
 
 
 def run(print_line: Callable[[str], None] = print, quick: bool = False) -> None:
-    """The earthquake benchmark lines (``quick``: shorter records and window, no search)."""
-    model = Model()
-    dur = 5.0 if quick else 30.0
-    for rate in (50.0, 200.0):
-        run_check(print_line, model, rate, dur)
-    if not quick:
-        run_search(print_line, model)
-    run_fit(print_line, model, 2.0 if quick else 10.0)
+    """The earthquake benchmark lines (``quick``: shorter records, no VM anchors, no 90 s runs)."""
+    seconds = 5.0 if quick else 41.0
+    run_ik(print_line, seconds)
+    run_home(print_line, quick)
+    run_search_step(print_line, seconds)
+    run_check_e2e(print_line, quick)
+    run_fit_e2e(print_line, quick)

@@ -13,24 +13,35 @@ vs reproduced spectra. Exit 0 when the fit converged within every limit, 3 other
 
 Each verb is parse -> ``io.quake_problem.read`` -> ``quake.runs`` -> ``io.export``; the
 problem-file tables read ([quake], [quake.fit], [processing]) are described in
-``io.quake_problem``.
+``io.quake_problem``. The long steps say how far they are on stderr (``progress``: the
+IK over the record, each search step with its bracket; the fit's build, window k of n,
+IPOPT's iteration, objective, infeasibility and an ETA). Work that does not depend on
+what follows runs in a forked process meanwhile (``in_child``; ``CAPAMAN_OPT_FORK=0``
+turns it off): check's figures and table and its time-scale search during the
+length-scale search; two of fit's figures during the other two.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import math
+import os
+import pickle
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from capaman_opt.io import export, quake_problem
-from capaman_opt.plots import quake as quake_plots
-from capaman_opt.quake import fit as quake_fit
-from capaman_opt.quake import runs
+from capaman_opt.errors import CapamanError
 
 from . import out_dir, quake_survey
+from .progress import ProgressLine, ipopt_text
+
+if TYPE_CHECKING:  # the cores are imported by the verbs that run them (``--help`` stays light)
+    from capaman_opt.quake import runs
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -68,6 +79,8 @@ def _missing_subverb(args: argparse.Namespace) -> int:
 
 
 def _job(args: argparse.Namespace) -> runs.QuakeJob:
+    from capaman_opt.io import quake_problem
+
     opts = quake_problem.Options(
         records=list(args.records or []), problem=args.problem, axes=args.axes, length_scale=args.length_scale,
         time_scale=args.time_scale, amplitude_scale=args.amplitude_scale, units=args.units, rate=args.rate,
@@ -77,41 +90,153 @@ def _job(args: argparse.Namespace) -> runs.QuakeJob:
     return quake_problem.read(opts)
 
 
-def _figures(d: Path, figs: dict) -> list[str]:
-    # Figures first: a plotting failure then leaves DIR untouched.
+def _draw(figs: dict[str, Callable[[], Any]]) -> dict[str, bytes]:
+    """Each figure drawn to PNG bytes (matplotlib Figures, no pyplot state to close)."""
+    images = {}
     for fname, draw in figs.items():
-        export.save_figure(d / fname, draw)
-    return list(figs)
+        buf = io.BytesIO()
+        draw().savefig(buf, format="png", dpi=110)
+        images[fname] = buf.getvalue()
+    return images
+
+
+def _save(d: Path, images: dict[str, bytes]) -> list[str]:
+    """Write PNG bytes into DIR, each file atomically."""
+    from capaman_opt.io import export
+
+    for fname, data in images.items():
+        with export.atomic_open(d / fname, "wb") as fh:
+            fh.write(data)
+    return list(images)
+
+
+def in_child(work: Callable[[], Any], what: str = "drawing the figures") -> Callable[[], Any]:
+    """Run ``work`` in a forked process while this one goes on; returns the join, which gives its
+    result (pickled back through a pipe) or raises what it raised, as a ``CapamanError``.
+
+    Where there is no ``fork`` (or with ``CAPAMAN_OPT_FORK=0``), ``work`` runs at once. The
+    work is independent of what this process does meanwhile (figures, a table, a scale
+    search) and its result small; ``what`` names it in the error.
+    """
+    if not hasattr(os, "fork") or os.environ.get("CAPAMAN_OPT_FORK", "1").strip() in ("0", "false", "off", "no"):
+        result = work()
+        return lambda: result
+    sys.stdout.flush()
+    sys.stderr.flush()
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: its outcome goes through the pipe; it never returns into the caller
+        os.close(r)
+        code = 0
+        try:
+            out = pickle.dumps((True, work()))
+        except BaseException as e:  # noqa: BLE001 - whatever it is, the parent says it
+            out, code = pickle.dumps((False, f"{type(e).__name__}: {e}")), 1
+        try:
+            with os.fdopen(w, "wb") as fh:
+                fh.write(out)
+        finally:
+            os._exit(code)
+    os.close(w)
+
+    def join() -> Any:
+        with os.fdopen(r, "rb") as fh:
+            data = fh.read()
+        os.waitpid(pid, 0)
+        ok, value = pickle.loads(data) if data else (False, "the writer was killed")
+        if not ok:
+            raise CapamanError(f"{what} failed: {value}")
+        return value
+
+    return join
+
+
+def _check_text(info: dict) -> tuple[str, str, bool]:
+    """(phase, text, final) of a ``quake check`` progress dict (IK over the record, a search step)."""
+    phase = info.get("phase", "")
+    if phase in ("check", "table"):
+        where = "the record" if phase == "check" else "the export grid"
+        done, total = info["done"], info["total"]
+        return phase, f"  IK over {where}: {done}/{total} samples", done >= total
+    word = "max length scale" if phase == "length_scale" else "min time scale"
+    if info.get("final"):
+        return phase, f"  {word}: {_fmt(info.get('value'))} after {info['trials']} steps", True
+    br = info.get("bracket")
+    bracket = f", bracket {br[0]:.6g} .. {br[1]:.6g}" if br else ""
+    verdict = "feasible" if info["feasible"] else "infeasible"
+    return phase, f"  {word}: step {info['trial']}, {info['scale']:.6g} {verdict}{bracket}", False
 
 
 def run_check(args: argparse.Namespace) -> int:
-    """``quake check``: parse -> check (+ scale searches) -> write; returns the exit code."""
+    """``quake check``: parse -> check (+ scale searches) -> write; returns the exit code.
+
+    The figures are drawn (and the crank table written) by a forked process while this one
+    searches the scales, since they need only the verdict and the table; the figures are
+    saved, then report.json, once both are done.
+    """
+    from capaman_opt.io import export
+    from capaman_opt.quake import runs
+
     job = _job(args)
     t_start = time.perf_counter()
-    run = runs.run_check(job)
-    report, qc, target = run.report, run.check, run.target
-    report["elapsed_s"] = time.perf_counter() - t_start
     d = out_dir(args.out, job.name)
-    title = f"{job.name}: L = {job.similitude.resolved_length_scale():.4g}, T = {target.time_scale:.4g}"
-    written = _figures(d, {
-        "tracking.png": lambda: quake_plots.tracking(target, qc.evaluation, qc.valid, qc.violations, title),
-        "torque_speed.png": lambda: quake_plots.torque_speed(qc, title),
-        "parasitic_rotation.png": lambda: quake_plots.rotation(qc, title),
-    })  # fmt: skip
+    line = ProgressLine(sys.stderr)
+    joins: list[Callable[[], Any]] = []
+
+    def show(info: dict) -> None:
+        phase, text, final = _check_text(info)
+        line.show(phase, text, final=final)
+
+    def checked(run: runs.CheckRun) -> None:
+        title = f"{job.name}: L = {job.similitude.resolved_length_scale():.4g}, T = {run.target.time_scale:.4g}"
+        joins.append(in_child(lambda: _check_files(d, run, title)))
+
+    try:
+        run = runs.run_check(job, progress=show, checked=checked, aside=lambda work: in_child(work, "a scale search"))
+    except BaseException:
+        for join in joins:  # reap the writer; the first error is the one to tell
+            with contextlib.suppress(CapamanError):
+                join()
+        raise
+    finally:
+        line.close()
+    written = _save(d, joins[0]())
+    report = run.report
+    report["elapsed_s"] = time.perf_counter() - t_start
     if report["feasible"] and run.table is not None:
-        cols = export.trajectory_columns(run.table.evaluation)
-        cols["t_record_s"] = run.table.target.t_record
-        export.write_csv(d / "crank_table.csv", cols, blank_nan=("t_record_s",))
         report["crank_table"] = runs.table_report(run.table, job.export_rate_hz)
         written.append("crank_table.csv")
     else:
         report["crank_table"] = None
-        (d / "crank_table.csv").unlink(missing_ok=True)  # a stale table must not look like this run's
     report["files"] = ["report.json", *written]
     report["versions"] = export.versions()
     export.write_json(d / "report.json", report)
     _print_check(job.name, report, d)
     return 0 if report["feasible"] else 3
+
+
+FIT_FIGURES = ("tracking.png", "torque_speed.png", "spectra.png", "parasitic_rotation.png")
+
+
+def _check_files(d: Path, run: runs.CheckRun, title: str) -> dict[str, bytes]:
+    """The check's figures as PNG bytes, drawn first; then its crank table written when feasible
+    (else a stale one removed)."""
+    from capaman_opt.io import export
+    from capaman_opt.plots import quake as quake_plots
+
+    qc, target = run.check, run.target
+    images = _draw({
+        "tracking.png": lambda: quake_plots.tracking(target, qc.evaluation, qc.valid, qc.violations, title),
+        "torque_speed.png": lambda: quake_plots.torque_speed(qc, title),
+        "parasitic_rotation.png": lambda: quake_plots.rotation(qc, title),
+    })  # fmt: skip
+    if run.report["feasible"] and run.table is not None:
+        cols = export.trajectory_columns(run.table.evaluation)
+        cols["t_record_s"] = run.table.target.t_record
+        export.write_csv(d / "crank_table.csv", cols, blank_nan=("t_record_s",))
+    else:
+        (d / "crank_table.csv").unlink(missing_ok=True)  # a stale table must not look like this run's
+    return images
 
 
 def _fmt(v: Any, unit: str = "") -> str:
@@ -164,34 +289,92 @@ def _print_check(name: str, r: dict, d: Path) -> None:
     print(f"  wrote {d}/: {', '.join(r['files'])}")
 
 
-def _progress(w: dict) -> None:
-    print(
-        f"  window {int(w.get('window', 0)) + 1}/{w.get('n_windows')}: t = {_fmt(w.get('t_start_s'))} .. "
-        f"{_fmt(w.get('t_end_s'))} s, {w.get('iterations')} iterations, {w.get('return_status')}",
-        file=sys.stderr,
-    )
+class _FitProgress:
+    """``quake fit`` progress: the build, then window k of n with IPOPT's iteration, objective,
+    infeasibility and an ETA from the windows done so far; one plain line per window off a terminal."""
+
+    def __init__(self, line: ProgressLine, clock: Callable[[], float] = time.monotonic) -> None:
+        self.line, self.clock = line, clock
+        self.t0: float | None = None
+        self.t_win = clock()
+        self.done = 0
+
+    def eta(self, n: int) -> str:
+        """The time left: the windows done so far at their mean time, less this window's time so far."""
+        if self.t0 is None or not self.done:
+            return ""
+        per = (self.t_win - self.t0) / self.done
+        return f"  ETA {max(0.0, per * (n - self.done) - (self.clock() - self.t_win)):.0f} s"
+
+    def notify(self, info: dict) -> None:
+        """A stage of the fit (``fit(notify=...)``)."""
+        if info.get("stage") == "build":
+            text = f"  building the window NLP ({info['n_windows']} window(s) of {info['nodes']} nodes)"
+            self.line.show("build", text, final=True)
+        elif info.get("stage") == "solve":
+            self.t0 = self.t_win = self.clock()
+        elif info.get("stage") == "check":
+            self.line.show("check", f"  dense check of the fitted motion ({info['samples']} samples)", final=True)
+
+    def iteration(self, info: dict) -> None:
+        """An IPOPT iteration (``phase``: "window k/n")."""
+        n = int(str(info["phase"]).rsplit("/", 1)[-1]) if "/" in str(info["phase"]) else 1
+        self.line.show(str(info["phase"]), ipopt_text(info) + self.eta(n))
+
+    def window(self, w: dict) -> None:
+        """A window done (``fit(progress=...)``)."""
+        self.done = int(w.get("window", 0)) + 1
+        n = int(w.get("n_windows") or 1)
+        text = (
+            f"  window {self.done}/{n}: t = {_fmt(w.get('t_start_s'))} .. {_fmt(w.get('t_end_s'))} s, "
+            f"{w.get('iterations')} iterations, {w.get('return_status')}, {w.get('solve_time_s', 0.0):.2f} s"
+        )
+        self.t_win = self.clock()
+        self.line.show(f"window {self.done}/{n}", text + self.eta(n), final=True)
 
 
 def run_fit(args: argparse.Namespace) -> int:
     """``quake fit``: parse -> best feasible reproduction -> write; returns the exit code."""
+    from capaman_opt.io import export
+    from capaman_opt.plots import quake as quake_plots
+    from capaman_opt.quake import fit as quake_fit
+    from capaman_opt.quake import runs
+    from capaman_opt.quake.fit.kernel import allow_background_compile
+
+    allow_background_compile()  # the next fit on this machine finds the faster Hessian kernel
     job = _job(args)
     t_start = time.perf_counter()
-    run = runs.run_fit(job, progress=_progress)
+    line = ProgressLine(sys.stderr)
+    fp = _FitProgress(line)
+    try:
+        run = runs.run_fit(job, progress=fp.window, iterations=fp.iteration, notify=fp.notify)
+    finally:
+        line.close()
     res, target, report = run.result, run.target, run.report
     ev = res.evaluation
     report["elapsed_s"] = time.perf_counter() - t_start
     d = out_dir(args.out, f"{job.name}_fit" if not args.out else job.name)
     title = f"{job.name} fit: L = {target.length_scale:.4g}, T = {target.time_scale:.4g}"
     periods = quake_fit.spectrum_periods(res, target)
-    figs = _figures(d, {
+    # Two figures drawn by a forked process, two here, then the table; all saved once drawn.
+    join = in_child(lambda: _draw({
         "tracking.png": lambda: quake_plots.tracking(target, ev, None, [], title),
-        "torque_speed.png": lambda: quake_plots.torque_speed_ev(ev, res.checks, job.limits, target, title),
         "spectra.png": lambda: quake_plots.spectra(target, ev, periods, title),
-        "parasitic_rotation.png": lambda: quake_plots.rotation_ev(ev, target, title),
-    })  # fmt: skip
+    }))  # fmt: skip
+    try:
+        mine = _draw({
+            "torque_speed.png": lambda: quake_plots.torque_speed_ev(ev, res.checks, job.limits, target, title),
+            "parasitic_rotation.png": lambda: quake_plots.rotation_ev(ev, target, title),
+        })  # fmt: skip
+    except BaseException:
+        with contextlib.suppress(CapamanError):
+            join()
+        raise
+    theirs = join()
     cols = export.trajectory_columns(run.table)
     cols["t_record_s"] = run.table_t_record
     export.write_csv(d / "crank_table.csv", cols, blank_nan=("t_record_s",))
+    figs = _save(d, {k: ({**theirs, **mine})[k] for k in FIT_FIGURES})
     report["files"] = ["report.json", "crank_table.csv", *figs]
     report["versions"] = export.versions()
     export.write_json(d / "report.json", report)

@@ -23,12 +23,15 @@ import functools
 import hashlib
 import logging
 import os
+import shlex
 import shutil
 import subprocess
 import tempfile
+import time
 from pathlib import Path
 
 import casadi as ca
+import numpy as np
 
 log = logging.getLogger(__name__)
 FLAGS = ("-O2", "-fPIC", "-shared")
@@ -76,61 +79,202 @@ def _warn_once(message: str) -> None:
         log.warning(message)
 
 
-def library_key(fun: ca.Function) -> tuple[str, str]:
-    """(key, C source) of a Function: what its compiled library is named after."""
+def library_key(fun: ca.Function, opt: str = "-O2", reverse: bool = False) -> tuple[str, str]:
+    """(key, C source) of a Function compiled at optimisation level ``opt``: what its library is named after.
+
+    ``reverse`` puts its first reverse derivative (``adj1_<name>``) in the same library, where
+    CasADi's ``external`` finds it: the Function can then be differentiated (e.g. by ``nlpsol``).
+    """
     with tempfile.TemporaryDirectory() as tmp:
         name = f"{fun.name()}.c"
         cwd = os.getcwd()
         os.chdir(tmp)  # Function.generate writes into the current folder
         try:
-            fun.generate(name)
+            if reverse:
+                cg = ca.CodeGenerator(name)
+                cg.add(fun)
+                cg.add(fun.reverse(1))
+                cg.generate()
+            else:
+                fun.generate(name)
         finally:
             os.chdir(cwd)
         source = (Path(tmp) / name).read_text()
     h = hashlib.sha256()
-    for part in (source, ca.__version__, _compiler_id(), " ".join(FLAGS)):
+    for part in (source, ca.__version__, _compiler_id(), " ".join(_flags(opt))):
         h.update(part.encode())
         h.update(b"\0")
     return h.hexdigest()[:24], source
 
 
-def compile_function(fun: ca.Function) -> ca.Function:
+def _flags(opt: str) -> tuple[str, ...]:
+    """The compiler flags at optimisation level ``opt`` (``FLAGS`` for the default -O2)."""
+    return FLAGS if opt == "-O2" else (opt, *FLAGS[1:])
+
+
+def compile_function(fun: ca.Function, opt: str = "-O2", reverse: bool = False) -> ca.Function:
     """``fun`` as a compiled external Function (from the disk cache when there), else ``fun``.
 
     Parameters
     ----------
     fun : an SX Function with numeric use (no free variables).
+    opt : the optimisation level (e.g. "-O0" for a graph so large that -O2 would take minutes).
+    reverse : compile its reverse derivative with it (see :func:`library_key`).
 
     Returns
     -------
     A Function with the same inputs and outputs, evaluated by compiled C; ``fun`` itself
     when compilation is off or fails (said once, as a warning).
     """
+    return compile_functions([fun], [opt], [reverse])[0]
+
+
+def compile_functions(funs: list, opts: list | None = None, reverse: list | None = None) -> list:
+    """Several Functions compiled as by :func:`compile_function`, the missing libraries built concurrently.
+
+    Parameters
+    ----------
+    funs : SX Functions with numeric use.
+    opts : the optimisation level of each (default "-O2" for all).
+    reverse : whether each carries its reverse derivative (default False for all).
+
+    Returns
+    -------
+    One Function per input, compiled, or the input itself where compiling is off or failed.
+    """
+    opts = list(opts) if opts is not None else ["-O2"] * len(funs)
+    revs = list(reverse) if reverse is not None else [False] * len(funs)
     if not enabled():
-        return fun
-    try:
-        key, source = library_key(fun)
-        folder = cache_dir()
-        lib = folder / f"{fun.name()}_{key}.so"
-        if not lib.is_file():
-            _build(source, lib)
-        return ca.external(fun.name(), str(lib))
-    except (OSError, RuntimeError, subprocess.SubprocessError) as e:
-        _warn_once(f"compiling the model failed ({str(e).strip().splitlines()[-1][:200]}); using CasADi's VM")
-        return fun
+        return list(funs)
+    out = list(funs)
+    todo = []
+    for i, (fun, opt, rev) in enumerate(zip(funs, opts, revs, strict=True)):
+        try:
+            key, source = library_key(fun, opt, rev)
+            lib = cache_dir() / f"{fun.name()}_{key}.so"
+            todo.append((i, fun, lib, source, opt))
+        except (OSError, RuntimeError) as e:
+            _warn_once(f"compiling the model failed ({str(e).strip().splitlines()[-1][:200]}); using CasADi's VM")
+    missing = [(lib, source, opt) for _, _, lib, source, opt in todo if not lib.is_file()]
+    errors = _build_all(missing)
+    for i, fun, lib, _, _ in todo:
+        if lib in errors:
+            _warn_once(f"compiling {fun.name()} failed ({errors[lib][:200]}); using CasADi's VM")
+            continue
+        try:
+            out[i] = ca.external(fun.name(), str(lib))
+        except RuntimeError as e:
+            _warn_once(f"loading {lib.name} failed ({str(e).strip().splitlines()[-1][:200]}); using CasADi's VM")
+    return out
 
 
-def _build(source: str, lib: Path) -> None:
-    """Compile ``source`` into ``lib`` atomically (a temporary name, then a rename)."""
+def _build_all(jobs: list) -> dict:
+    """Compile (lib, source, opt) jobs, as many compilers at once as there are cores; {lib: error} of failures."""
+    errors: dict = {}
+    pending = list(jobs)
+    running: list = []
+    width = max(1, os.cpu_count() or 1)
+    while pending or running:
+        while pending and len(running) < width:
+            lib, source, opt = pending.pop(0)
+            try:
+                running.append((lib, *_start_build(source, lib, _flags(opt))))
+            except OSError as e:
+                errors[lib] = str(e)
+        lib, proc, tmp, out = running.pop(0)
+        try:
+            _, err = proc.communicate(timeout=1800)
+            if proc.returncode != 0:
+                errors[lib] = f"{compiler()} failed: {err.strip()[-400:]}"
+            else:
+                os.replace(out, lib)
+                log.info("compiled %s into %s", lib.stem, lib.parent)
+        except (OSError, subprocess.SubprocessError) as e:
+            errors[lib] = str(e)
+        finally:
+            tmp.cleanup()
+    return errors
+
+
+def _start_build(source: str, lib: Path, flags: tuple[str, ...]) -> tuple:
+    """Start compiling ``source`` for ``lib`` in a temporary folder beside it: (process, folder, output)."""
     lib.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(dir=lib.parent) as tmp:
-        src = Path(tmp) / "f.c"
-        src.write_text(source)
-        out = Path(tmp) / lib.name
-        res = subprocess.run(
-            [compiler(), *FLAGS, "-o", str(out), str(src), "-lm"], capture_output=True, text=True, timeout=600
-        )
-        if res.returncode != 0:
-            raise RuntimeError(f"{compiler()} failed: {res.stderr.strip()[-400:]}")
-        os.replace(out, lib)
-    log.info("compiled %s into %s", lib.stem, lib.parent)
+    tmp = tempfile.TemporaryDirectory(dir=lib.parent)
+    src = Path(tmp.name) / "f.c"
+    src.write_text(source)
+    out = Path(tmp.name) / lib.name
+    proc = subprocess.Popen(
+        [compiler(), *flags, "-o", str(out), str(src), "-lm"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    return proc, tmp, out
+
+
+def cached(fun: ca.Function, opt: str = "-O2", reverse: bool = False) -> ca.Function | None:
+    """The compiled Function if its library is already in the cache, else None (nothing is compiled)."""
+    if not enabled():
+        return None
+    key, _ = library_key(fun, opt, reverse)
+    lib = cache_dir() / f"{fun.name()}_{key}.so"
+    return ca.external(fun.name(), str(lib)) if lib.is_file() else None
+
+
+STALE_BUILD_S = 3600.0  # a background build's marker older than this is taken as abandoned
+
+
+def compile_later(fun: ca.Function, opt: str = "-O2", reverse: bool = False) -> bool:
+    """Start compiling ``fun``'s library in a detached, niced process, for later runs to load.
+
+    For a graph that takes a minute to optimise: this run uses a quicker build, the next
+    finds the better one in the cache. One build per library at a time (a marker folder in
+    the cache, itself the build's working folder); the library appears atomically when
+    done. Returns False when compiling is off, the library exists or is being built.
+    """
+    if not enabled():
+        return False
+    key, source = library_key(fun, opt, reverse)
+    lib = cache_dir() / f"{fun.name()}_{key}.so"
+    if lib.is_file():
+        return False
+    marker = cache_dir() / f".building-{lib.name}"
+    try:
+        cache_dir().mkdir(parents=True, exist_ok=True)
+        if marker.is_dir() and time.time() - marker.stat().st_mtime > STALE_BUILD_S:
+            shutil.rmtree(marker, ignore_errors=True)
+        marker.mkdir()  # atomic: a concurrent process that also wants this build backs off
+    except OSError:
+        return False
+    (marker / "f.c").write_text(source)
+    out = marker / lib.name
+    cmd = " ".join(shlex.quote(str(a)) for a in [compiler(), *_flags(opt), "-o", out, marker / "f.c", "-lm"])
+    script = f"{cmd} && mv -f {shlex.quote(str(out))} {shlex.quote(str(lib))}; rm -rf {shlex.quote(str(marker))}"
+    subprocess.Popen(
+        ["nice", "-n", "10", "sh", "-c", script] if shutil.which("nice") else ["sh", "-c", script],
+        stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
+    )  # fmt: skip
+    log.info("compiling %s at %s in the background for later runs", lib.stem, opt)
+    return True
+
+
+def buffer_call(fun: ca.Function, inputs: list, n: int) -> list:
+    """Evaluate a (mapped) Function on sample-major arrays through buffers, without DM conversion.
+
+    Parameters
+    ----------
+    fun : a Function whose inputs and outputs are (k, n) matrices (or vectors), e.g. ``f.map(n)``.
+    inputs : one array per input, (n, k) sample-major (or (k,) for a vector input).
+    n : the number of samples (columns of each output).
+
+    Returns
+    -------
+    One (n, m_j) array per output.
+    """
+    args = [np.ascontiguousarray(x, dtype=float) for x in inputs]
+    outs = [np.empty((n, fun.size1_out(j))) for j in range(fun.n_out())]
+    buf, trigger = fun.buffer()
+    for i, a in enumerate(args):
+        buf.set_arg(i, memoryview(a))
+    for j, o in enumerate(outs):
+        buf.set_res(j, memoryview(o))
+    trigger()
+    return outs

@@ -6,7 +6,9 @@
 - ``id``: (alpha, alpha_dot, alpha_ddot) -> everything of the inverse dynamics
   (MODEL.md section 7) and the motion kinematics;
 - ``ik_zpp``: closed-form IK from (z, phi, psi);
-- ``ik_newton``: a CasADi rootfinder on the DK for any 3 of the 6 pose coordinates.
+- ``inverse``: Newton on the DK for any 3 of the 6 pose coordinates, warm-started along
+  a sequence (``_ik_newton``: one sample's solve as a CasADi graph, compiled to C with the
+  model, mapped with ``mapaccum``).
 
 Mapped versions for N samples are cached by N, so a trajectory of any length is
 evaluated in one call, never sample by sample in Python.
@@ -189,7 +191,7 @@ class Model:
             ["zpp", "branch"],
             ["alpha", "margin"],
         )
-        self._ik_cache: dict[tuple[int, ...], tuple[ca.Function, ca.Function]] = {}
+        self._ik_cache: dict[tuple[int, ...], ca.Function] = {}
         # Mapped Functions per (name, sample count): bounded, since every record length is a new count.
         self._map_cache = BoundedCache(MAP_CACHE_SIZE)
         self._numeric: dict[str, ca.Function] = {}
@@ -314,21 +316,17 @@ class Model:
             )
         return alpha
 
-    def _ik_functions(self, coords: tuple[int, ...]) -> tuple[ca.Function, ca.Function]:
+    def _ik_function(self, coords: tuple[int, ...]) -> ca.Function:
+        """The one-sample translation/pose IK of ``coords`` for numeric use (compiled when ``compiled``).
+
+        ``(prev, seed, use_seed, target) -> (alpha, F, J)``: Newton on the closed-form DK from
+        ``seed`` when ``use_seed`` else from ``prev`` (the previous sample's solution, so that a
+        ``mapaccum`` warm-starts along a sequence), then the residual F = pose[coords] - target
+        and the 3x3 Jacobian J (column-major) at the solution.
+        """
         if coords not in self._ik_cache:
-            alpha = ca.SX.sym("alpha", 3)
-            target = ca.SX.sym("target", 3)
-            pose = direct_kinematics(self.robot, alpha)["pose"]
-            sel = ca.vertcat(*[pose[i] for i in coords])
-            res = ca.Function("ik_residual", [alpha, target], [sel - target])
-            rf = ca.rootfinder(
-                "ik_newton",
-                "newton",
-                res,
-                {"error_on_fail": False, "abstol": 1e-12, "max_iter": 50},
-            )
-            jac = ca.Function("ik_jac", [alpha], [ca.jacobian(sel, alpha)])
-            self._ik_cache[coords] = (rf, jac)
+            fun = _ik_newton(self.robot, coords)
+            self._ik_cache[coords] = compiled_mod.compile_function(fun) if self.compiled else fun
         return self._ik_cache[coords]
 
     def inverse(
@@ -337,20 +335,26 @@ class Model:
         coords: Sequence[str] = ("x", "y", "z"),
         alpha0: np.ndarray | None = None,
         tol: float = 1e-10,
+        starts: np.ndarray | None = None,
     ) -> IKResult:
         """IK from any 3 of the 6 pose coordinates, by Newton on the closed-form DK.
 
         The solve is warm-started along the sequence: sample i starts from the
-        solution of sample i - 1 (CasADi ``rootfinder`` inside ``mapaccum``, one
-        call for the whole sequence).
+        solution of sample i - 1 (one ``mapaccum`` call for the whole sequence, of a
+        Newton solve compiled to C with the model, see :func:`_ik_newton`).
 
         Parameters
         ----------
         target : (N, 3) or (3,) target values of ``coords`` (m, rad).
         coords : three names among x, y, z, theta, phi, psi.
         alpha0 : (3,) starting guess for the first sample (default 62 deg each:
-            below the alpha = 90 deg singularity, MODEL.md section 6).
+            below the alpha = 90 deg singularity, MODEL.md section 6); with ``starts``,
+            (len(starts), 3), one guess per sequence.
         tol : residual that counts as converged.
+        starts : indices of the samples that start a new warm-started sequence (from
+            their ``alpha0`` row) instead of continuing from the previous sample; default
+            ``[0]``. Many independent sequences (e.g. rays from several home poses) are
+            then solved in one call.
 
         Returns
         -------
@@ -365,20 +369,21 @@ class Model:
             raise InputError(f"coords: expected three distinct pose coordinates, got {tuple(coords)}")
         tgt = _as_samples(target, "target")
         n = tgt.shape[0]
-        rf, jac = self._ik_functions(tuple(idx))
+        first = np.array([0]) if starts is None else np.asarray(starts, int).reshape(-1)
+        if first.size == 0 or first[0] != 0:
+            raise InputError("starts: expected the indices of the sequences' first samples, beginning with 0")
         a0 = np.full(3, math.radians(62.0)) if alpha0 is None else np.asarray(alpha0, float)
-        key = ("ik_acc", tuple(idx), n)
-        alpha = np.array(self._map_cache.get(key, lambda: rf.mapaccum(n))(a0, tgt.T)).T
-        pose = self.direct(alpha)["pose"]
-        residual = np.max(np.abs(pose[:, idx] - tgt), axis=1)
+        seed = np.zeros((n, 3))
+        seed[first] = np.broadcast_to(a0, (first.size, 3))
+        use = np.zeros((n, 1))
+        use[first] = 1.0
+        fun = self._ik_function(tuple(idx))
+        acc = self._map_cache.get(("ik_acc", tuple(idx), n), lambda: fun.mapaccum(n))
+        alpha, f, jac = compiled_mod.buffer_call(acc, [seed[0], seed, use, tgt], n)
+        with np.errstate(invalid="ignore"):
+            residual = np.max(np.abs(f), axis=1)
         residual = np.where(np.isfinite(residual), residual, np.inf)
-        jk = ("ik_jac", tuple(idx), n)
-        jmap = self._map_cache.get(jk, lambda: jac.map(n, "serial"))
-        jm = np.array(jmap(alpha.T)).T.reshape(n, 3, 3).transpose(0, 2, 1)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            sv = np.linalg.svd(np.nan_to_num(jm), compute_uv=False)
-            cond = np.where(sv[:, -1] > 0, sv[:, 0] / np.maximum(sv[:, -1], 1e-300), np.inf)
-        return IKResult(alpha, residual, cond, residual <= tol)
+        return IKResult(alpha, residual, condition_3x3(jac), residual <= tol)
 
     # ------------------------------------------------------------------ dynamics
     def evaluate(self, traj: Trajectory) -> Evaluation:
@@ -446,3 +451,103 @@ def _as_samples(x: np.ndarray, name: str) -> np.ndarray:
 def _mats(a: np.ndarray) -> np.ndarray:
     """(N, 9) 3x3 matrices flattened column-major (CasADi's order) -> (N, 3, 3)."""
     return np.ascontiguousarray(a.reshape(-1, 3, 3).transpose(0, 2, 1))
+
+
+# ---------------------------------------------------------------------- inverse kinematics
+IK_ABSTOL = 1e-12  # Newton stops when |F|_inf <= this ...
+IK_ABSTOL_STEP = 1e-12  # ... or when the step |dx|_inf <= this (then the step is not taken)
+IK_MAX_ITER = 50
+# Newton's iterations in blocks, each skipped as a whole once converged (a Switch): a sample that
+# converges in 3-4 iterations costs those and a few skipped blocks, not 50 Switch calls.
+IK_BLOCKS = (1, 1, 1, 1, 2, 4, 8, 16, 16)
+
+
+def _norm_inf(v: ca.SX) -> ca.SX:
+    """max_i |v_i| from 0 with fmax, which skips NaN (as CasADi's own Newton does)."""
+    r = ca.SX(0)
+    for i in range(v.shape[0]):
+        r = ca.fmax(r, ca.fabs(v[i]))
+    return r
+
+
+def _ik_newton(robot: Robot, coords: tuple[int, ...]) -> ca.Function:
+    """One sample's IK of ``coords``: CasADi's ``rootfinder("newton")`` iteration, as a graph C can hold.
+
+    CasADi's Newton rootfinder cannot be generated as C, so its loop is written out:
+    ``IK_MAX_ITER`` iterations in blocks (``IK_BLOCKS``), each block a ``Switch`` that is
+    skipped once converged; the stopping tests are Newton's own (residual, then step,
+    both infinity norms, the step not taken when it stops). The iteration that stops
+    evaluated F and J at the final angles, so they are carried out with them (evaluated
+    again only after the last iteration, when none stopped). Inputs ``(prev, seed,
+    use_seed, target)``, outputs ``(alpha, F, J)`` (see ``Model._ik_function``).
+    """
+    x, tgt = ca.SX.sym("alpha", 3), ca.SX.sym("target", 3)
+    pose = direct_kinematics(robot, x)["pose"]
+    sel = ca.vertcat(*[pose[i] for i in coords])
+    res, jac = sel - tgt, ca.vec(ca.jacobian(sel, x))
+    dx = ca.solve(ca.reshape(jac, 3, 3), res)
+    stop = ca.logic_or(_norm_inf(res) <= IK_ABSTOL, _norm_inf(dx) <= IK_ABSTOL_STEP)
+    it = ca.Function("ik_iter", [x, tgt], [ca.if_else(stop, x, x - dx), stop, res, jac])
+    s = ca.SX.sym("state", 16)  # alpha (3), done (1), F (3), J (9)
+    idle = ca.Function("ik_idle", [s, tgt], [s])
+    switches = {}
+    for k in sorted(set(IK_BLOCKS)):
+        st = s
+        for _ in range(k):
+            xn, stp, f, j = it(st[0:3], tgt)
+            st = ca.if_else(st[3], st, ca.vertcat(xn, stp, f, j))
+        block = ca.Function(f"ik_block{k}", [s, tgt], [st])
+        switches[k] = ca.Function.conditional(f"ik_switch{k}", [block], idle)  # case 0: not done yet
+    prev, seed, use, t = ca.MX.sym("prev", 3), ca.MX.sym("seed", 3), ca.MX.sym("use_seed"), ca.MX.sym("target", 3)
+    state = ca.vertcat(ca.if_else(use, seed, prev), ca.MX.zeros(13))
+    for k in IK_BLOCKS:
+        state = switches[k](state[3], state, t)
+    # no iteration stopped (IK_MAX_ITER reached): F and J were evaluated before the last step
+    fj = ca.Function("ik_fj", [s, tgt], [ca.vertcat(s[0:4], ca.substitute(ca.vertcat(res, jac), x, s[0:3]))])
+    final = ca.Function.conditional("ik_final", [fj], idle)(state[3], state, t)
+    return ca.Function("ik_" + "".join(str(i) for i in coords), [prev, seed, use, t], [final[0:3], final[4:7],
+                       final[7:16]], ["prev", "seed", "use_seed", "target"], ["alpha", "F", "J"])  # fmt: skip
+
+
+def condition_3x3(jac: np.ndarray) -> np.ndarray:
+    """2-norm condition numbers of N 3x3 matrices, in closed form (no per-matrix LAPACK call).
+
+    Parameters
+    ----------
+    jac : (N, 9) matrices, flattened in either order (the singular values of J and J^T agree).
+
+    Returns
+    -------
+    (N,) sigma_max / sigma_min; inf where the matrix is singular or not finite.
+
+    The two largest eigenvalues of A = J^T J come from the trigonometric formula for a
+    symmetric 3x3 matrix (accurate relative to the largest); the smallest singular value
+    from |det J| / (sigma_1 sigma_2), which keeps its accuracy when it is small (relative
+    error ~ eps * cond, where the eigenvalue formula alone loses eps * cond^2).
+    """
+    m = np.asarray(jac, float).reshape(-1, 3, 3)
+    a = np.einsum("nki,nkj->nij", m, m)
+    q = np.trace(a, axis1=1, axis2=2) / 3.0
+    p1 = a[:, 0, 1] ** 2 + a[:, 0, 2] ** 2 + a[:, 1, 2] ** 2
+    p2 = (a[:, 0, 0] - q) ** 2 + (a[:, 1, 1] - q) ** 2 + (a[:, 2, 2] - q) ** 2 + 2.0 * p1
+    p = np.sqrt(p2 / 6.0)
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        b = (a - q[:, None, None] * np.eye(3)) / np.where(p > 0, p, 1.0)[:, None, None]
+        r = np.clip(_det3(b) / 2.0, -1.0, 1.0)
+        phi = np.arccos(r) / 3.0
+        e1 = q + 2.0 * p * np.cos(phi)
+        e3 = q + 2.0 * p * np.cos(phi + 2.0 * math.pi / 3.0)
+        e2 = np.maximum(3.0 * q - e1 - e3, 0.0)
+        det = np.abs(_det3(m))
+        cond = e1 * np.sqrt(e2) / det  # = s1^2 s2 / (s1 s2 s3) = s1 / s3
+    ok = np.isfinite(cond) & (det > 0)
+    return np.where(ok, cond, np.inf)
+
+
+def _det3(m: np.ndarray) -> np.ndarray:
+    """Determinants of (N, 3, 3) matrices by cofactors (vectorised; LAPACK per matrix is slower)."""
+    return (
+        m[:, 0, 0] * (m[:, 1, 1] * m[:, 2, 2] - m[:, 1, 2] * m[:, 2, 1])
+        - m[:, 0, 1] * (m[:, 1, 0] * m[:, 2, 2] - m[:, 1, 2] * m[:, 2, 0])
+        + m[:, 0, 2] * (m[:, 1, 0] * m[:, 2, 1] - m[:, 1, 1] * m[:, 2, 0])
+    )

@@ -9,8 +9,12 @@
 - :func:`spectra`: target vs reproduced 5 %-damped pseudo-acceleration spectra per axis.
 
 Table time on the bottom axis, record time (table time / time scale) on the top
-axis. Units on every axis. Each function returns a Figure; the caller saves and
-closes it (``export.save_figure``).
+axis. Units on every axis. Each function returns a Figure (``matplotlib.figure.Figure``,
+no pyplot state); the caller saves it.
+
+The margins are fixed in inches (``_figure``), not found by constrained layout: the
+layout engine measured every tick label again and cost more than drawing the curves
+(0.25-0.4 s of 0.4-0.55 s per figure).
 """
 
 from __future__ import annotations
@@ -18,26 +22,48 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
-import matplotlib
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+from matplotlib.ticker import ScalarFormatter
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.axes import Axes  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
-from matplotlib.ticker import ScalarFormatter  # noqa: E402
-
-from capaman_opt.limits import DEG, LimitCheck, Limits  # noqa: E402
-from capaman_opt.model.model import Evaluation  # noqa: E402
-from capaman_opt.quake.feasibility import QuakeCheck  # noqa: E402
-from capaman_opt.quake.spectra import response_spectrum  # noqa: E402
-from capaman_opt.quake.target import AXES, PlatformTarget  # noqa: E402
-from capaman_opt.quake.verdict import Violation  # noqa: E402
+from capaman_opt.limits import DEG, LimitCheck, Limits
+from capaman_opt.model.model import Evaluation
+from capaman_opt.quake.feasibility import QuakeCheck
+from capaman_opt.quake.target import AXES, PlatformTarget
+from capaman_opt.quake.verdict import Violation
 
 COLORS = ("tab:blue", "tab:orange", "tab:green")
 STYLES = ("-", "--", ":")  # so that equal cranks (a vertical motion) stay visible
 TARGET = dict(color="0.55", lw=2.6, alpha=0.8)
 REPRO = dict(color="tab:red", lw=0.9)
+
+
+def _figure(
+    size: tuple[float, float],
+    rows: int,
+    cols: int,
+    *,
+    top_in: float = 1.0,
+    bottom_in: float = 0.55,
+    left_in: float = 0.85,
+    right_in: float = 0.25,
+    hspace_in: float = 0.6,
+    wspace_in: float = 0.9,
+    sharex: bool = True,
+) -> tuple[Figure, np.ndarray]:
+    """A figure with a (rows, cols) grid of axes and margins fixed in inches (room for the
+    suptitle and the record-time axis on top, tick labels and axis labels around)."""
+    w, h = size
+    fig = Figure(figsize=size)
+    axs = fig.subplots(rows, cols, sharex=sharex, squeeze=False)
+    ah = (h - top_in - bottom_in - hspace_in * (rows - 1)) / rows
+    aw = (w - left_in - right_in - wspace_in * (cols - 1)) / cols
+    fig.subplots_adjust(
+        left=left_in / w, right=1 - right_in / w, bottom=bottom_in / h, top=1 - top_in / h,
+        hspace=hspace_in / ah, wspace=wspace_in / aw,
+    )  # fmt: skip
+    return fig, axs
 
 
 def _record_axis(ax: Axes, target: PlatformTarget) -> None:
@@ -83,7 +109,7 @@ def tracking(
     violations : shaded where a limit is exceeded.
     """
     m = len(target.axes)
-    fig, axs = plt.subplots(m, 2, figsize=(12, 2.8 * m + 1.2), sharex=True, squeeze=False, constrained_layout=True)
+    fig, axs = _figure((12, 2.8 * m + 1.2), m, 2, hspace_in=0.45)
     for j, a in enumerate(target.axes):
         k = AXES.index(a)
         d_ax, a_ax = axs[j]
@@ -152,7 +178,8 @@ def _torque_speed(
 ) -> Figure:
     """Torques (N m) and speeds (deg/s) on grid ``t`` (NaN where not evaluated); ``index`` maps
     a check's sample index to the grid."""
-    fig, (ta, sa) = plt.subplots(2, 1, figsize=(12, 7.5), sharex=True, constrained_layout=True)
+    fig, axs = _figure((12, 7.5), 2, 1)
+    ta, sa = axs[:, 0]
     for k in range(3):
         ta.plot(t, tau[:, k], color=COLORS[k], ls=STYLES[k], lw=0.9, label=f"tau{k + 1}")
         sa.plot(t, speed_deg[:, k], color=COLORS[k], ls=STYLES[k], lw=0.9, label=f"alphadot{k + 1}")
@@ -214,7 +241,8 @@ def torque_speed(qc: QuakeCheck, title: str = "") -> Figure:
 
 def _rotation(t: np.ndarray, rot: np.ndarray, target: PlatformTarget, title: str) -> Figure:
     """theta, phi, psi (rad, (N, 3), NaN where not evaluated) minus home, in deg."""
-    fig, axs = plt.subplots(3, 1, figsize=(12, 7.5), sharex=True, constrained_layout=True)
+    fig, grid = _figure((12, 7.5), 3, 1, hspace_in=0.45)
+    axs = grid[:, 0]
     for j, (ax, n) in enumerate(zip(axs, ("theta", "phi", "psi"), strict=True)):
         dev = np.degrees(rot[:, j] - target.home_pose[3 + j])
         ax.plot(t, dev, color="k", lw=0.9)
@@ -261,7 +289,9 @@ def spectra(
     both spectra are computed on the same samples. Record periods (table / T) on top.
     """
     m = len(target.axes)
-    fig, axs = plt.subplots(1, m, figsize=(4.6 * m + 1, 4.4), squeeze=False, constrained_layout=True)
+    from capaman_opt.quake.spectra import response_spectrum  # SciPy: only the fit draws spectra
+
+    fig, axs = _figure((4.6 * m + 1, 4.4), 1, m, sharex=False, top_in=0.95, bottom_in=0.6, wspace_in=0.95)
     per = np.asarray(periods, float)
     T = target.time_scale
     for j, a in enumerate(target.axes):
@@ -299,7 +329,8 @@ def _deg(rad: float) -> float:
 
 
 def _empty(note: str, title: str) -> Figure:
-    fig, ax = plt.subplots(figsize=(8, 3))
+    fig = Figure(figsize=(8, 3))
+    ax = fig.subplots()
     ax.axis("off")
     ax.text(0.5, 0.5, note, ha="center", va="center")
     if title:

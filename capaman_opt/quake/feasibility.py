@@ -1,9 +1,10 @@
 """The quake check: IK of every sample of a platform target, crank rates, inverse dynamics, every limit.
 
-:func:`check` runs the IK of every sample (warm-started, vectorised ``Model.inverse``
+:func:`check` runs the IK of every sample (warm-started, compiled ``Model.inverse``
 calls on chunks of 256 samples, each chunk starting from the last converged
-solution), crank rates from the exact IK Jacobian (alpha_dot = J^-1 v,
-alpha_ddot = J^-1 (a - Jdot alpha_dot), one CasADi Function built once per model),
+solution; or, with ``reuse``, every sample from a converged IK of the same positions),
+crank rates from the exact IK Jacobian (alpha_dot = J^-1 v,
+alpha_ddot = J^-1 (a - Jdot alpha_dot), one Function compiled once per model),
 inverse dynamics (``Model.evaluate``), every limit (``limits.check``) plus the IK's
 own limits ("ik", "ik_cond"), the parasitic rotation, and verdict sentences with the
 contiguous violation intervals in table and record time (``verdict``).
@@ -20,9 +21,11 @@ import numpy as np
 
 from capaman_opt.errors import InputError
 from capaman_opt.limits import LimitCheck, Limits, evaluation_margins, sample_margins, worst
+from capaman_opt.model import compiled
 from capaman_opt.model.kinematics import direct_kinematics
 from capaman_opt.model.model import Evaluation, IKResult, Model
 from capaman_opt.motion import Trajectory
+from capaman_opt.nlp import Progress
 from capaman_opt.quake.defaults import IK_CHUNK, IK_COND_MAX, IK_RESIDUAL_MAX, IK_TOL, MAX_IK_FAILURES
 from capaman_opt.quake.home import wrap
 from capaman_opt.quake.report import parasitic
@@ -31,19 +34,25 @@ from capaman_opt.quake.verdict import Violation, exceeded, fmt_t, violation
 
 
 class _Rates:
-    """(alpha, v, a) -> (alpha_dot, alpha_ddot) by the exact IK Jacobian for one model, mapped per size."""
+    """(alpha, v, a) -> (alpha_dot, alpha_ddot, DK margin) by the exact IK Jacobian for one model.
 
-    MAPS = 8  # mapped sizes kept (a check and its export-rate twin, the scale searches' grids)
+    Compiled with the model (``model.compiled``: C, cached on disk), mapped per sample
+    count in a small LRU (a check and its export-rate twin, the scale searches' grids).
+    """
+
+    MAPS = 8
 
     def __init__(self, model: Model) -> None:
         alpha, v, a, u = (ca.SX.sym(s, 3) for s in ("alpha", "v", "a", "u"))
-        p = direct_kinematics(model.robot, alpha)["pose"][:3]
-        jac = ca.jacobian(p, alpha)
+        dk = direct_kinematics(model.robot, alpha)
+        jac = ca.jacobian(dk["pose"][:3], alpha)
         ad = ca.solve(jac, v)
         # Jdot u = d/dt(J u) at fixed u: jtimes of J u along u (AD, not by hand).
         bias = ca.jtimes(ca.mtimes(jac, u), alpha, u)
         add = ca.solve(jac, a - ca.substitute(bias, u, ad))
-        self.f = ca.Function("ik_rates", [alpha, v, a], [ad, add], ["alpha", "v", "a"], ["alpha_dot", "alpha_ddot"])
+        f = ca.Function("ik_rates", [alpha, v, a], [ad, add, dk["margin"]], ["alpha", "v", "a"],
+                        ["alpha_dot", "alpha_ddot", "margin"])  # fmt: skip
+        self.f = compiled.compile_function(f) if model.compiled else f
         self.maps: OrderedDict[int, ca.Function] = OrderedDict()
 
     def mapped(self, n: int) -> ca.Function:
@@ -57,6 +66,7 @@ class _Rates:
 
 
 _RATES: weakref.WeakKeyDictionary[Model, _Rates] = weakref.WeakKeyDictionary()
+REUSE_TOL_M = 1e-12  # positions closer than this to a converged IK's are "the same" (round-off of the scaling)
 
 
 def _rates(model: Model, n: int) -> ca.Function:
@@ -118,7 +128,7 @@ class QuakeCheck:
 
 
 def _chunked_ik(
-    model: Model, pos: np.ndarray, alpha0: np.ndarray, max_failures: int | None
+    model: Model, pos: np.ndarray, alpha0: np.ndarray, max_failures: int | None, progress: Progress | None = None
 ) -> tuple[IKResult, np.ndarray]:
     """``Model.inverse`` over the samples in chunks of IK_CHUNK, warm-started across chunks.
 
@@ -149,11 +159,49 @@ def _chunked_ik(
         if good.size:
             a0 = r.alpha[good[-1]]
         failures += m - good.size
+        if progress is not None:
+            progress({"phase": "check", "step": "ik", "done": i1, "total": n})
         if max_failures is not None and failures > max_failures:
             break
     return IKResult(alpha, res, cond, conv), attempted
 
 
+def _reused_ik(model: Model, pos: np.ndarray, base: IKBase) -> IKResult | None:
+    """The IK of ``pos`` from a converged solution of the same positions (``base``), or None.
+
+    Every sample starts from its own base solution, so Newton stops at once (the residual
+    is already below its tolerance): a time-scale step moves no platform position, only
+    the times. Any other case (other positions, a base that failed somewhere) returns None
+    and the check solves along the record as usual.
+    """
+    if base.pos.shape != pos.shape or not np.max(np.abs(base.pos - pos), initial=0.0) <= REUSE_TOL_M:
+        return None
+    n = pos.shape[0]
+    r = model.inverse(pos, ("x", "y", "z"), alpha0=base.alpha, tol=IK_TOL, starts=np.arange(n))
+    return r if r.converged.all() else None
+
+
+@dataclass(frozen=True)
+class IKBase:
+    """A converged IK of every sample of a target, for the next check of the same positions to start from.
+
+    Attributes
+    ----------
+    pos : (N, 3) the target positions of H (m).
+    alpha : (N, 3) their crank angles (rad), wrapped near home.
+    """
+
+    pos: np.ndarray
+    alpha: np.ndarray
+
+    @staticmethod
+    def of(qc: QuakeCheck) -> IKBase | None:
+        """The base of a check whose IK converged on every sample (None otherwise)."""
+        if qc.attempted is not None and not qc.attempted.all():
+            return None
+        if not qc.ik.converged.all():
+            return None
+        return IKBase(qc.target.positions(), qc.ik.alpha)
 
 
 def check(
@@ -163,6 +211,8 @@ def check(
     *,
     ik_cond_max: float = IK_COND_MAX,
     max_failures: int | None = MAX_IK_FAILURES,
+    reuse: IKBase | None = None,
+    progress: Progress | None = None,
 ) -> QuakeCheck:
     """IK + inverse dynamics + every limit on every sample of a platform target.
 
@@ -174,6 +224,10 @@ def check(
     ik_cond_max : bound on the IK Jacobian's condition number.
     max_failures : stop the IK after this many samples where it fails (None: never);
         the samples after that are reported as not checked (``attempted``).
+    reuse : a converged IK of the same positions (e.g. the same record at another time
+        scale): each sample starts from it, so the IK costs one residual evaluation.
+    progress : called with ``{"phase": "check", "step": "ik", "done", "total"}`` after each
+        IK chunk.
 
     Returns
     -------
@@ -181,7 +235,12 @@ def check(
     the IK fails anywhere ("ik": no pose reaches the target; "ik_cond": too close
     to the alpha = 90 deg singularity).
     """
-    ik, attempted = _chunked_ik(model, target.positions(), target.home_alpha, max_failures)
+    pos = target.positions()
+    ik = _reused_ik(model, pos, reuse) if reuse is not None else None
+    if ik is not None:
+        attempted = np.ones(len(pos), bool)
+    else:
+        ik, attempted = _chunked_ik(model, pos, target.home_alpha, max_failures, progress)
     # Newton may land on the same pose with a crank turned by whole turns (the DK is
     # 2 pi periodic); report the angle nearest home, the one the crank can have.
     wrapped = wrap(ik.alpha, target.home_alpha)
@@ -218,14 +277,10 @@ def _crank_rates(
     acc = np.zeros((n, 3))
     vel[:, target.axis_index] = target.vel
     acc[:, target.axis_index] = target.accel
-    rates = _rates(model, n)(np.nan_to_num(alpha, nan=1.0).T, vel.T, acc.T)
-    ad, add = (np.array(r).T for r in rates)
+    ad, add, margin = compiled.buffer_call(_rates(model, n), [np.nan_to_num(alpha, nan=1.0), vel, acc], n)
     finite = np.all(np.isfinite(alpha) & np.isfinite(ad) & np.isfinite(add), axis=1)
-    valid = converged & finite
-    if valid.any():
-        margin = model.direct(alpha[valid])["margin"]
-        vi = np.flatnonzero(valid)
-        valid[vi[np.min(margin, axis=1) <= 0]] = False
+    with np.errstate(invalid="ignore"):
+        valid = converged & finite & (np.min(margin, axis=1) > 0)
     return np.where(valid[:, None], ad, np.nan), np.where(valid[:, None], add, np.nan), valid
 
 

@@ -4,11 +4,17 @@
 (x = y = 0; theta, z follow), below the alpha = 90 deg singularity (MODEL.md
 section 6), chosen to maximise the symmetric room on the mapped axes relative to
 what the record asks of each. The user may set it instead (:func:`home_from_alpha`).
+
+The room along a ray depends only on the robot, the limits, the IK bound and the ray
+(home, axis, sign): :func:`axis_rooms` solves all the rays a search step asks for in
+one IK call per chunk, and keeps every room in a bounded cache per model, so that a
+second record (any demand ratios on the same axes) finds most of them there.
 """
 
 from __future__ import annotations
 
 import math
+import weakref
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -16,7 +22,7 @@ import numpy as np
 
 from capaman_opt.errors import InputError
 from capaman_opt.limits import Limits, within
-from capaman_opt.model.model import IKResult, Model
+from capaman_opt.model.model import BoundedCache, IKResult, Model
 from capaman_opt.quake.defaults import IK_COND_MAX, IK_TOL
 from capaman_opt.quake.ground import RecordMotion
 from capaman_opt.quake.target import AXES
@@ -79,6 +85,122 @@ def kinematic_ok(model: Model, limits: Limits, ik: IKResult, ik_cond_max: float)
     )  # fmt: skip
 
 
+ROOM_CACHE_SIZE = 2048  # rooms (one ray each) kept per model: a home search visits ~40 angles x axes x signs
+_ROOMS: weakref.WeakKeyDictionary[Model, BoundedCache] = weakref.WeakKeyDictionary()
+_RAY = np.linspace(0.0, 1.0, 81) ** 2  # ray samples as a fraction of the reach: fine near home
+_RAY_CHUNK = 8  # ray samples solved per step: a ray stops at its first failing chunk
+_REFINE_LEVELS = 3  # each level shrinks the first failure's bracket five-fold with 4 IK samples
+
+
+@dataclass(frozen=True)
+class Ray:
+    """A ray of IK targets from a home pose along +-axis, the other translations held.
+
+    Attributes
+    ----------
+    alpha : (3,) home crank angles (rad).
+    axis : "x", "y" or "z".
+    sign : +1 or -1.
+    """
+
+    alpha: tuple[float, float, float]
+    axis: str
+    sign: float
+
+
+def _reach(model: Model, limits: Limits, p0: np.ndarray, axis: str, sign: float) -> float:
+    """A bound on the displacement along +-axis that the geometry cannot exceed (m).
+
+    Rods at most h_k + b_k high (and at least h_k + b_k sin(alpha) at the crank range's ends);
+    a joint at most b_k + r_p from the base centre.
+    """
+    rb = model.robot
+    b, h = np.asarray(rb.crank_length_m), np.asarray(rb.rod_length_m)
+    if axis == "z" and sign > 0:
+        return float(np.max(h + b) - p0[2])
+    if axis == "z":
+        lo = limits.alpha_min if limits.alpha_min is not None else 0.0
+        hi = limits.alpha_max if limits.alpha_max is not None else math.pi
+        smin = min(math.sin(lo), math.sin(hi)) if hi > math.pi / 2 or lo > 0 else 0.0
+        return float(p0[2] - np.min(h + b * smin))
+    return float(np.max(b) + rb.platform_radius_m)
+
+
+def _solve_rays(
+    model: Model, limits: Limits, p0: np.ndarray, axis_j: np.ndarray, sign: np.ndarray, s: np.ndarray,
+    seeds: np.ndarray, ik_cond_max: float,
+) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """IK of R rays' samples ``s`` (R, m) in one call, each ray warm-started from its seed.
+
+    Returns (R, m) within the kinematic limits and (R, m, 3) crank angles.
+    """
+    r, m = s.shape
+    tgt = np.repeat(p0[:, None, :], m, axis=1)
+    tgt[np.arange(r), :, axis_j] += sign[:, None] * s
+    ik = model.inverse(tgt.reshape(-1, 3), alpha0=seeds, tol=IK_TOL, starts=m * np.arange(r))
+    return kinematic_ok(model, limits, ik, ik_cond_max).reshape(r, m), ik.alpha.reshape(r, m, 3)
+
+
+def _ray_rooms(model: Model, limits: Limits, rays: Sequence[Ray], ik_cond_max: float) -> np.ndarray:
+    """The room of each ray (m), all rays solved together (see :func:`axis_room`)."""
+    homes = np.array([r.alpha for r in rays], float)
+    p0 = model.direct(homes)["pose"][:, :3]
+    j = np.array([AXES.index(r.axis) for r in rays])
+    sign = np.array([r.sign for r in rays], float)
+    reach = np.array([_reach(model, limits, p0[i], r.axis, r.sign) for i, r in enumerate(rays)])
+    s = np.maximum(reach, 0.0)[:, None] * _RAY
+    room = np.where(reach > 0, s[:, -1], 0.0)  # the whole ray when no chunk fails
+    a_prev = homes.copy()
+    alive = reach > 0
+    s_good, s_bad, a_good = np.zeros(len(rays)), np.zeros(len(rays)), homes.copy()
+    failed = np.zeros(len(rays), bool)
+    for c in range((len(_RAY) - 1) // _RAY_CHUNK):
+        idx = np.flatnonzero(alive)
+        if not idx.size:
+            break
+        cols = slice(_RAY_CHUNK * c + 1, _RAY_CHUNK * c + _RAY_CHUNK + 1)
+        ok, al = _solve_rays(model, limits, p0[idx], j[idx], sign[idx], s[idx, cols], a_prev[idx], ik_cond_max)
+        for q, i in enumerate(idx):
+            if ok[q].all():
+                a_prev[i] = al[q, -1]
+                continue
+            k = int(np.argmin(ok[q]))  # first failure in the chunk
+            kk = _RAY_CHUNK * c + 1 + k
+            s_good[i], s_bad[i] = s[i, kk - 1], s[i, kk]
+            a_good[i] = al[q, k - 1] if k > 0 else a_prev[i]
+            alive[i], failed[i] = False, True
+    idx = np.flatnonzero(failed)
+    for _ in range(_REFINE_LEVELS if idx.size else 0):
+        fine = np.linspace(s_good[idx], s_bad[idx], 6, axis=1)[:, 1:-1]
+        ok, al = _solve_rays(model, limits, p0[idx], j[idx], sign[idx], fine, a_good[idx], ik_cond_max)
+        for q, i in enumerate(idx):
+            k2 = int(np.argmin(ok[q])) if not ok[q].all() else fine.shape[1]
+            if k2 > 0:
+                s_good[i], a_good[i] = fine[q, k2 - 1], al[q, k2 - 1]
+            if k2 < fine.shape[1]:
+                s_bad[i] = fine[q, k2]
+    room[idx] = s_good[idx]
+    return room
+
+
+def axis_rooms(model: Model, limits: Limits, rays: Sequence[Ray], *, ik_cond_max: float = IK_COND_MAX) -> np.ndarray:
+    """Reachable displacement of H from each ray's home along its +-axis within the kinematic limits (m).
+
+    Rays already solved for this model, limits and IK bound come from a bounded cache
+    (they depend on nothing else); the others are solved together, in one IK call per step.
+    """
+    cache = _ROOMS.get(model)
+    if cache is None:
+        cache = _ROOMS[model] = BoundedCache(ROOM_CACHE_SIZE)
+    keys = [(limits, float(ik_cond_max), r) for r in rays]
+    todo = [i for i, k in enumerate(keys) if k not in cache]
+    if todo:
+        fresh = _ray_rooms(model, limits, [rays[i] for i in todo], ik_cond_max)
+        for i, v in zip(todo, fresh, strict=True):
+            cache.get(keys[i], lambda v=v: float(v))
+    return np.array([cache.get(k, lambda: math.nan) for k in keys])
+
+
 def axis_room(
     model: Model,
     limits: Limits,
@@ -95,52 +217,14 @@ def axis_room(
     (rods at most h_k + b_k high; a joint at most b_k + r_p from the base centre);
     the ray is solved in chunks of 8 and stops at the first failing chunk (a Newton
     solve that cannot converge is slow), then three levels of 4-sample rays narrow the
-    first failure 125-fold.
+    first failure 125-fold. :func:`axis_rooms` solves many rays at once.
     """
-    home_alpha = np.asarray(home_alpha, float)
-    p0 = model.direct(home_alpha)["pose"][0, :3]
-    j = AXES.index(axis)
-    rb = model.robot
-    b, h = np.asarray(rb.crank_length_m), np.asarray(rb.rod_length_m)
-    if axis == "z" and sign > 0:
-        reach = float(np.max(h + b) - p0[2])
-    elif axis == "z":
-        lo = limits.alpha_min if limits.alpha_min is not None else 0.0
-        hi = limits.alpha_max if limits.alpha_max is not None else math.pi
-        smin = min(math.sin(lo), math.sin(hi)) if hi > math.pi / 2 or lo > 0 else 0.0
-        reach = float(p0[2] - np.min(h + b * smin))
-    else:
-        reach = float(np.max(b) + rb.platform_radius_m)
-    if not reach > 0:
-        return 0.0
+    return float(axis_rooms(model, limits, [_ray(home_alpha, axis, sign)], ik_cond_max=ik_cond_max)[0])
 
-    def ray(s: np.ndarray, a0: np.ndarray) -> tuple[np.ndarray, IKResult]:
-        tgt = np.tile(p0, (s.size, 1))
-        tgt[:, j] += sign * s
-        ik = model.inverse(tgt, alpha0=a0, tol=IK_TOL)
-        return kinematic_ok(model, limits, ik, ik_cond_max), ik
 
-    s = reach * np.linspace(0.0, 1.0, 81) ** 2
-    a0 = home_alpha
-    for c in range(10):
-        chunk = s[8 * c + 1 : 8 * c + 9]
-        ok, ik = ray(chunk, a0)
-        if not ok.all():
-            k = int(np.argmin(ok))
-            s_good = chunk[k - 1] if k > 0 else s[8 * c]
-            a_good = ik.alpha[k - 1] if k > 0 else a0
-            s_bad = chunk[k]
-            for _ in range(3):  # each level shrinks the bracket five-fold with 4 IK samples
-                fine = np.linspace(s_good, s_bad, 6)[1:-1]
-                ok2, ik2 = ray(fine, a_good)
-                k2 = int(np.argmin(ok2)) if not ok2.all() else len(fine)
-                if k2 > 0:
-                    s_good, a_good = float(fine[k2 - 1]), ik2.alpha[k2 - 1]
-                if k2 < len(fine):
-                    s_bad = float(fine[k2])
-            return float(s_good)
-        a0 = ik.alpha[-1]
-    return float(s[-1])
+def _ray(alpha: np.ndarray, axis: str, sign: float) -> Ray:
+    a = np.asarray(alpha, float).reshape(3)
+    return Ray((float(a[0]), float(a[1]), float(a[2])), axis, float(sign))
 
 
 def home_from_alpha(
@@ -164,13 +248,9 @@ def home_from_alpha(
             f"{math.degrees(lo):g} .. {math.degrees(hi):g} deg",
             key="home_alpha_deg",
         )
-    room = {
-        a: {
-            "plus_m": axis_room(model, limits, alpha, a, 1.0, ik_cond_max=ik_cond_max),
-            "minus_m": axis_room(model, limits, alpha, a, -1.0, ik_cond_max=ik_cond_max),
-        }
-        for a in axes
-    }
+    rays = [_ray(alpha, a, sg) for a in axes for sg in (1.0, -1.0)]
+    r = axis_rooms(model, limits, rays, ik_cond_max=ik_cond_max)
+    room = {a: {"plus_m": float(r[2 * i]), "minus_m": float(r[2 * i + 1])} for i, a in enumerate(axes)}
     return HomeChoice(alpha, dk["pose"][0], how, room)
 
 
@@ -205,33 +285,29 @@ def choose_home(
         raise InputError(
             "home: the crank range leaves no level home pose below the alpha = 90 deg singularity; give home_alpha_deg"
         )
-    cache: dict[float, float] = {}
 
-    def score(a_deg: float, floor: float = -math.inf) -> float:
-        # min over axes of symmetric room / demand; stops early once at or below ``floor``
-        key = round(a_deg, 6)
-        if key in cache:
-            return cache[key]
-        alpha = np.full(3, math.radians(a_deg))
-        val = math.inf
-        for ax in axes:
-            for sign in (1.0, -1.0):
-                val = min(val, axis_room(model, limits, alpha, ax, sign, ik_cond_max=ik_cond_max) / dem[ax])
-                if val <= floor:
-                    return val  # not cached: only a bound
-        cache[key] = val
-        return val
+    def rays(a_deg: float) -> list[Ray]:
+        return [_ray(np.full(3, math.radians(a_deg)), ax, sg) for ax in axes for sg in (1.0, -1.0)]
 
+    def scores(angles: Sequence[float]) -> list[float]:
+        # min over axes of symmetric room / demand, every angle's rays in one batch
+        rooms = axis_rooms(model, limits, [r for a in angles for r in rays(a)], ik_cond_max=ik_cond_max)
+        per = rooms.reshape(len(angles), len(axes), 2)
+        return [min(min(per[i, k]) / dem[ax] for k, ax in enumerate(axes)) for i in range(len(angles))]
+
+    def score(a_deg: float) -> float:
+        return scores([a_deg])[0]
+
+    grid = [float(a) for a in np.arange(lo + 1.0, hi + 1e-9, 3.0)]
     best, best_val = lo, -math.inf
-    for a in np.arange(lo + 1.0, hi + 1e-9, 3.0):
-        v = score(float(a), best_val)
+    for a, v in zip(grid, scores(grid), strict=True):
         if v > best_val:
-            best, best_val = float(a), v
+            best, best_val = a, v
     # golden-section refinement to 0.1 deg (the score is unimodal near its maximum)
     a, b = max(lo, best - 3.0), min(hi, best + 3.0)
     g = (math.sqrt(5.0) - 1.0) / 2.0
     c, d = b - g * (b - a), a + g * (b - a)
-    fc, fd = score(c), score(d)
+    fc, fd = scores([c, d])
     while b - a > 0.1:
         if fc >= fd:
             b, d, fd = d, c, fc
@@ -241,15 +317,14 @@ def choose_home(
             a, c, fc = c, d, fd
             d = a + g * (b - a)
             fd = score(d)
-    for cand in (c, d):
-        if score(cand) > best_val:
-            best, best_val = cand, score(cand)
+    for cand, val in ((c, fc), (d, fd)):
+        if val > best_val:
+            best, best_val = cand, val
     best = round(best, 2)
     if not best_val > 0:
         raise InputError("home: no level home pose has room on the mapped axes within the limits; give home_alpha_deg")
     h = home_from_alpha(model, limits, np.full(3, math.radians(best)), axes, "default", ik_cond_max)
     return h
-
 
 
 def resolve_home(

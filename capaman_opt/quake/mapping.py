@@ -165,16 +165,38 @@ def _upsampled(
     a drive following the angles would play). The piecewise quintic through the samples'
     displacement, velocity and acceleration has exactly those derivatives: nothing is added.
     """
-    from scipy.interpolate import BPoly
-
     n = int(math.floor((t[-1] - t[0]) * rate_hz + 1e-9)) + 1
     tn = t[0] + np.arange(n) / rate_hz
-    out = [np.empty((n, disp.shape[1])) for _ in range(3)]
-    for j in range(disp.shape[1]):
-        poly = BPoly.from_derivatives(t, np.column_stack([disp[:, j], vel[:, j], acc[:, j]]))
-        for k in range(3):
-            out[k][:, j] = poly(tn, nu=k) if k else poly(tn)
+    # Interval of each new time and its position s in [0, 1] there (vectorised: a quintic per
+    # interval built in a Python loop cost ~50 us an interval, 1 s for a 90 s record).
+    i = np.clip(np.searchsorted(t, tn, side="right") - 1, 0, len(t) - 2)
+    h = (t[i + 1] - t[i])[:, None]
+    s = ((tn - t[i]) / h[:, 0])[:, None]
+    basis = _quintic_hermite(s)
+    ends = [(disp[i], vel[i] * h, acc[i] * h**2), (disp[i + 1], vel[i + 1] * h, acc[i + 1] * h**2)]
+    out = []
+    for k in range(3):  # value, d/dt, d2/dt2
+        b = basis[k]
+        val = sum(b[m] * ends[0][m] + b[3 + m] * ends[1][m] for m in range(3))
+        out.append(val / h**k)
     return tn, out[0], out[1], out[2]
+
+
+def _quintic_hermite(s: np.ndarray) -> list[list[np.ndarray]]:
+    """The quintic Hermite basis on [0, 1] and its first two derivatives in s.
+
+    Returns ``basis[k][m]``: k-th derivative of the function weighting, for m = 0, 1, 2, the
+    value, (scaled) first and second derivative at s = 0 and, for m = 3, 4, 5, those at s = 1.
+    """
+    s2, s3 = s * s, s * s * s
+    s4, s5 = s3 * s, s3 * s2
+    val = [1 - 10 * s3 + 15 * s4 - 6 * s5, s - 6 * s3 + 8 * s4 - 3 * s5, 0.5 * s2 - 1.5 * s3 + 1.5 * s4 - 0.5 * s5,
+           10 * s3 - 15 * s4 + 6 * s5, -4 * s3 + 7 * s4 - 3 * s5, 0.5 * s3 - s4 + 0.5 * s5]  # fmt: skip
+    d1 = [-30 * s2 + 60 * s3 - 30 * s4, 1 - 18 * s2 + 32 * s3 - 15 * s4, s - 4.5 * s2 + 6 * s3 - 2.5 * s4,
+          30 * s2 - 60 * s3 + 30 * s4, -12 * s2 + 28 * s3 - 15 * s4, 1.5 * s2 - 4 * s3 + 2.5 * s4]  # fmt: skip
+    d2 = [-60 * s + 180 * s2 - 120 * s3, -36 * s + 96 * s2 - 60 * s3, 1 - 9 * s + 18 * s2 - 10 * s3,
+          60 * s - 180 * s2 + 120 * s3, -24 * s + 84 * s2 - 60 * s3, 3 * s - 12 * s2 + 10 * s3]  # fmt: skip
+    return [val, d1, d2]
 
 
 def _with_ramp(

@@ -6,7 +6,9 @@ compute everything the CLI writes (report dictionaries included), without touchi
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -16,15 +18,17 @@ from capaman_opt.model.model import Evaluation, Model
 from capaman_opt.nlp import Progress
 from capaman_opt.quake import fit as quake_fit
 from capaman_opt.quake.defaults import IK_COND_MAX, SCALE_TOL
-from capaman_opt.quake.feasibility import QuakeCheck, check
+from capaman_opt.quake.feasibility import IKBase, QuakeCheck, check
 from capaman_opt.quake.ground import RecordMotion, prepare
 from capaman_opt.quake.home import HomeChoice, resolve_home
 from capaman_opt.quake.mapping import to_platform
 from capaman_opt.quake.processing import Similitude
 from capaman_opt.quake.report import check_report, fit_limits_report, parasitic, run_report
-from capaman_opt.quake.search import max_length_scale, min_time_scale
+from capaman_opt.quake.search import ScaleSearch, max_length_scale, min_time_scale
 from capaman_opt.quake.target import PlatformTarget
 from capaman_opt.quake.verdict import evaluation_violations
+
+Aside = Callable[[Callable[[], Any]], Callable[[], Any]]  # run work elsewhere; returns its join
 
 
 @dataclass
@@ -97,10 +101,23 @@ class CheckRun:
     table: QuakeCheck | None  # the check on the export grid, when the record is feasible
 
 
-def run_check(job: QuakeJob) -> CheckRun:
-    """Check the record at the job's scales, the exported table's grid again, and search the scales."""
+def run_check(
+    job: QuakeJob,
+    progress: Progress | None = None,
+    checked: Callable[[CheckRun], None] | None = None,
+    aside: Aside | None = None,
+) -> CheckRun:
+    """Check the record at the job's scales, the exported table's grid again, and search the scales.
+
+    ``progress`` hears of the IK over the record (``feasibility.check``) and of every search
+    step (``search._search``). ``checked`` is handed the run once the verdict and the table
+    are known, before the searches (whose results only add to the report): e.g. to write
+    the figures and the table meanwhile. ``aside`` runs work elsewhere (e.g. a forked
+    process) and returns its join: the two scale searches are independent, so the time-scale
+    one runs aside, without progress, while the length-scale one runs here.
+    """
     motion, home, target = job.prepare()
-    qc = check(target, job.model, job.limits, ik_cond_max=job.ik_cond_max)
+    qc = check(target, job.model, job.limits, ik_cond_max=job.ik_cond_max, progress=progress)
     report = job.report(motion, home, target)
     report.update(check_report(qc))
     # The exported table is solved again on the export grid (exact IK there), and checked again.
@@ -109,16 +126,29 @@ def run_check(job: QuakeJob) -> CheckRun:
         if job.rate_hz is not None and abs(job.rate_hz - job.export_rate_hz) < 1e-9:
             table = qc
         else:
+            table_progress = None if progress is None else (lambda d: progress({**d, "phase": "table"}))
             table = check(job.target(motion, home, job.export_rate_hz), job.model, job.limits,
-                          ik_cond_max=job.ik_cond_max)  # fmt: skip
+                          ik_cond_max=job.ik_cond_max, progress=table_progress)  # fmt: skip
         if not table.feasible:
             report["feasible"] = False
             report["verdict"] = [f"at the export rate {job.export_rate_hz:g} Hz: {v}" for v in table.verdict]
-    report.update(_searches(job, motion, home))
-    return CheckRun(report, target, qc, table)
+    run = CheckRun(report, target, qc, table)
+    if checked is not None:
+        checked(run)
+    report.update(_searches(job, motion, home, IKBase.of(qc), progress, aside))
+    return run
 
 
-def _searches(job: QuakeJob, motion: RecordMotion, home: HomeChoice) -> dict:
+def _searches(
+    job: QuakeJob,
+    motion: RecordMotion,
+    home: HomeChoice,
+    base: IKBase | None = None,
+    progress: Progress | None = None,
+    aside: Aside | None = None,
+) -> dict:
+    """Both scale searches; ``base`` the check's converged IK (the time-scale steps start from it);
+    ``aside`` (see ``run_check``) runs the time-scale search meanwhile."""
     out: dict = {}
     if not job.search:
         for k in ("max_length_scale", "min_time_scale"):
@@ -126,9 +156,16 @@ def _searches(job: QuakeJob, motion: RecordMotion, home: HomeChoice) -> dict:
             out[f"{k}_reason"] = "not searched (--no-search or [quake] search = false)"
         return out
     kw = {"rate_hz": job.rate_hz, "ramp": job.ramp, "tol": job.tol, "ik_cond_max": job.ik_cond_max}
-    ml = max_length_scale(motion, job.model, job.limits, home, time_scale=job.time_rule, **kw)
     L = job.similitude.resolved_length_scale()
-    mt = min_time_scale(motion, job.model, job.limits, home, length_scale=L, **kw)
+
+    def time_search(report: Progress | None) -> ScaleSearch:
+        return min_time_scale(motion, job.model, job.limits, home, length_scale=L, reuse=base, progress=report, **kw)
+
+    join = aside(lambda: time_search(None)) if aside is not None else None
+    ml = max_length_scale(motion, job.model, job.limits, home, time_scale=job.time_rule, progress=progress, **kw)
+    mt = join() if join is not None else time_search(progress)
+    if join is not None and progress is not None:
+        progress({"phase": mt.name, "final": True, "value": mt.value, "trials": len(mt.trials)})
     for k, s in (("max_length_scale", ml), ("min_time_scale", mt)):
         out[k] = s.value
         out[f"{k}_reason"] = s.reason
@@ -160,10 +197,20 @@ class FitRun:
     table_t_record: np.ndarray
 
 
-def run_fit(job: QuakeJob, progress: Progress | None = None) -> FitRun:
-    """The best feasible reproduction at the job's scales, and its table at the export rate, checked again."""
+def run_fit(
+    job: QuakeJob,
+    progress: Progress | None = None,
+    iterations: Progress | None = None,
+    notify: Progress | None = None,
+) -> FitRun:
+    """The best feasible reproduction at the job's scales, and its table at the export rate, checked again.
+
+    ``progress``, ``iterations`` and ``notify`` are ``fit``'s: each window, each IPOPT
+    iteration, each stage.
+    """
     motion, home, target = job.prepare()
-    res = quake_fit.fit(target, job.model, job.limits, settings=job.fit, progress=progress)
+    res = quake_fit.fit(target, job.model, job.limits, settings=job.fit, progress=progress, iterations=iterations,
+                        notify=notify)  # fmt: skip
     ev = res.evaluation
     checks = list(res.checks)
     t_rec = target.record_time(ev.t)

@@ -3,6 +3,11 @@
 :func:`max_length_scale` and :func:`min_time_scale` bracket the scale on a decade
 grid, then shrink the bracket (secant steps on the binding limit's margin, bisection
 otherwise) to a relative width ``tol``; the verdicts are assumed monotone in the scale.
+
+Each step reuses what the scale does not change: the processed record, the home pose,
+every compiled and mapped Function (a step has the same sample count), and the IK of
+the last fully converged step when the platform positions are the same (time-scale
+steps on the record's own samples: ``_Feasibility``).
 """
 
 from __future__ import annotations
@@ -15,8 +20,9 @@ import numpy as np
 
 from capaman_opt.limits import TOL, Limits
 from capaman_opt.model.model import Model
+from capaman_opt.nlp import Progress
 from capaman_opt.quake.defaults import IK_COND_MAX, L_RANGE, SCALE_TOL, T_RANGE
-from capaman_opt.quake.feasibility import QuakeCheck, check
+from capaman_opt.quake.feasibility import IKBase, QuakeCheck, check
 from capaman_opt.quake.ground import RecordMotion
 from capaman_opt.quake.home import HomeChoice
 from capaman_opt.quake.mapping import to_platform
@@ -86,6 +92,7 @@ def _bisect(
     tol: float,
     trials: list[dict],
     phi: Callable[[float], float] = lambda s: s,
+    told: Callable[[_Trial, tuple[float, float] | None], None] = lambda tr, br: None,
 ) -> tuple[float, float, str | None]:
     """Shrink a (feasible, infeasible) bracket of a scale to a relative width ``tol``.
 
@@ -129,6 +136,7 @@ def _bisect(
             good = tr
         else:
             bad = tr
+        told(tr, (min(good.scale, bad.scale), max(good.scale, bad.scale)))
     return good.scale, bad.scale, bad.worst
 
 
@@ -146,25 +154,47 @@ def _phi_inverse(phi: Callable[[float], float], value: float, lo: float, hi: flo
     return math.exp(0.5 * (a + b))
 
 
-def _feasibility(
-    motion: RecordMotion,
-    model: Model,
-    limits: Limits,
-    home: HomeChoice,
-    sim_of: Callable[[float], Similitude],
-    rate_hz: float | None,
-    ramp: bool,
-    ik_cond_max: float,
-) -> Callable[[float], _Trial]:
-    def f(s: float) -> _Trial:
-        tg = to_platform(motion, sim_of(s), home, rate_hz=rate_hz, ramp=ramp)
+class _Feasibility:
+    """The verdict at a scale: target, check and trial, reusing all that the scale does not change.
+
+    The processed record, home pose, limits and compiled Functions are the caller's, built
+    once; the IK of the last fully converged check is kept (``check(reuse=...)``), so a
+    step that moves no platform position (a time-scale step on the record's own samples)
+    does not solve the IK again.
+    """
+
+    def __init__(
+        self,
+        motion: RecordMotion,
+        model: Model,
+        limits: Limits,
+        home: HomeChoice,
+        sim_of: Callable[[float], Similitude],
+        opts: _Options,
+    ) -> None:
+        self.motion, self.model, self.limits, self.home = motion, model, limits, home
+        self.sim_of, self.opts = sim_of, opts
+        self.base: IKBase | None = opts.base
+
+    def __call__(self, s: float) -> _Trial:
+        o = self.opts
+        tg = to_platform(self.motion, self.sim_of(s), self.home, rate_hz=o.rate_hz, ramp=o.ramp)
         # Only the verdict is needed: stop the IK at the first failing chunk.
-        qc = check(tg, model, limits, ik_cond_max=ik_cond_max, max_failures=0)
+        qc = check(tg, self.model, self.limits, ik_cond_max=o.ik_cond_max, max_failures=0, reuse=self.base)
+        self.base = IKBase.of(qc) or self.base
         v = qc.violations[0] if qc.violations else None
         key = (v.check.name, v.check.crank) if v else None
         return _Trial(s, qc.feasible, v.sentence if v else None, key, _margins(qc))
 
-    return f
+
+@dataclass
+class _Options:
+    """What every step of a search shares (see ``max_length_scale``)."""
+
+    rate_hz: float | None
+    ramp: bool
+    ik_cond_max: float
+    base: IKBase | None = None
 
 
 def _search(
@@ -175,26 +205,43 @@ def _search(
     tol: float,
     none_feasible: Callable[[float, str | None, list[dict]], str],
     phi: Callable[[float], float] = lambda s: s,
+    progress: Progress | None = None,
 ) -> ScaleSearch:
     """Walk ``grid`` (easiest scale first) to the first infeasible scale, then shrink the bracket.
 
     ``none_feasible(scale, worst, trials)`` gives the reason when the first scale already fails.
+    ``progress`` hears of every step: ``{"phase": name, "trial", "scale", "feasible", "bracket"}``
+    (the (feasible, infeasible) bracket, low end first, once there is one).
     """
     trials: list[dict] = []
+
+    def told(tr: _Trial, bracket: tuple[float, float] | None) -> None:
+        if progress is not None:
+            progress({"phase": name, "trial": len(trials), "scale": tr.scale, "feasible": tr.ok, "bracket": bracket})
+
     last_good: _Trial | None = None
     for x in grid:
         tr = feas(float(x))
         trials.append(tr.to_dict())
+        told(tr, None if tr.ok or last_good is None else tuple(sorted((last_good.scale, tr.scale))))
         if tr.ok:
             last_good = tr
             continue
         if last_good is None:
             why = none_feasible(float(x), tr.worst, trials)
-            return ScaleSearch(name, None, why, rule, tol, float(x), tr.worst, trials)
-        good, bad, binding = _bisect(feas, last_good, tr, tol, trials, phi)
-        return ScaleSearch(name, good, None, rule, tol, bad, binding or tr.worst, trials)
+            return _told_end(progress, ScaleSearch(name, None, why, rule, tol, float(x), tr.worst, trials))
+        good, bad, binding = _bisect(feas, last_good, tr, tol, trials, phi, told)
+        return _told_end(progress, ScaleSearch(name, good, None, rule, tol, bad, binding or tr.worst, trials))
     word = "length scale tried, up to" if name == "length_scale" else "time scale tried, down to"
-    return ScaleSearch(name, float(grid[-1]), f"feasible at every {word} {grid[-1]:g}", rule, tol, None, None, trials)
+    why = f"feasible at every {word} {grid[-1]:g}"
+    return _told_end(progress, ScaleSearch(name, float(grid[-1]), why, rule, tol, None, None, trials))
+
+
+def _told_end(progress: Progress | None, s: ScaleSearch) -> ScaleSearch:
+    """Tell ``progress`` the search's end (``{"phase", "final": True, "value", "trials"}``) and return it."""
+    if progress is not None:
+        progress({"phase": s.name, "final": True, "value": s.value, "trials": len(s.trials)})
+    return s
 
 
 def max_length_scale(
@@ -209,6 +256,8 @@ def max_length_scale(
     tol: float = SCALE_TOL,
     scale_range: tuple[float, float] = L_RANGE,
     ik_cond_max: float = IK_COND_MAX,
+    reuse: IKBase | None = None,
+    progress: Progress | None = None,
 ) -> ScaleSearch:
     """The largest length scale at which the record is feasible.
 
@@ -216,16 +265,20 @@ def max_length_scale(
     accelerations) when ``time_scale`` is None, else that fixed value. Scales
     ``scale_range[0] * 10^k`` are tried upwards until one is infeasible, then the
     bracket is bisected geometrically to a relative width ``tol``. The verdict is
-    assumed monotone in L (larger motions are harder).
+    assumed monotone in L (larger motions are harder). Each step reuses the processed
+    record, the home pose and every compiled Function; ``reuse`` is a converged IK to
+    start from where a step's positions are the same (see ``feasibility.check``);
+    ``progress`` hears of every step (see ``_search``).
 
     Returns
     -------
     ScaleSearch; value None with the reason when even the smallest scale is infeasible.
     """
     rule = "time_scale = sqrt(length_scale)" if time_scale is None else f"time_scale = {time_scale:g} (fixed)"
+    opts = _Options(rate_hz, ramp, ik_cond_max, reuse)
 
     def feasibility(sim_of: Callable[[float], Similitude]) -> Callable[[float], _Trial]:
-        return _feasibility(motion, model, limits, home, sim_of, rate_hz, ramp, ik_cond_max)
+        return _Feasibility(motion, model, limits, home, sim_of, opts)
 
     def none_feasible(L: float, worst: str | None, trials: list[dict]) -> str:
         T = math.sqrt(L) if time_scale is None else time_scale
@@ -251,7 +304,7 @@ def max_length_scale(
     lo, hi = scale_range
     grid = lo * 10.0 ** np.arange(0, int(round(math.log10(hi / lo))) + 1)
     feas = feasibility(lambda L: Similitude(length_scale=L, time_scale=time_scale))
-    return _search("length_scale", feas, grid, rule, tol, none_feasible)
+    return _search("length_scale", feas, grid, rule, tol, none_feasible, progress=progress)
 
 
 def min_time_scale(
@@ -266,13 +319,18 @@ def min_time_scale(
     tol: float = SCALE_TOL,
     scale_range: tuple[float, float] = T_RANGE,
     ik_cond_max: float = IK_COND_MAX,
+    reuse: IKBase | None = None,
+    progress: Progress | None = None,
 ) -> ScaleSearch:
     """The smallest (fastest) time scale at which the record stays feasible at length scale L.
 
     Time scales ``scale_range[1] / 10^k`` are tried downwards until one is
     infeasible, then the bracket is bisected geometrically to a relative width
     ``tol``. A larger time scale is slower: velocities shrink as 1/T and
-    accelerations as 1/T^2, displacements do not change.
+    accelerations as 1/T^2, displacements do not change: on the record's own samples
+    (``rate_hz`` None) every step has the same platform positions, so the IK is solved
+    once (or taken from ``reuse``) and each step costs the rates, the inverse dynamics
+    and the limits.
 
     Returns
     -------
@@ -291,7 +349,7 @@ def min_time_scale(
     def sim_of(T: float) -> Similitude:
         return Similitude(length_scale=length_scale, time_scale=T)
 
-    feas = _feasibility(motion, model, limits, home, sim_of, rate_hz, ramp, ik_cond_max)
+    feas = _Feasibility(motion, model, limits, home, sim_of, _Options(rate_hz, ramp, ik_cond_max, reuse))
     lo, hi = scale_range
     grid = hi / 10.0 ** np.arange(0, int(round(math.log10(hi / lo))) + 1)
-    return _search("time_scale", feas, grid, rule, tol, none_feasible, phi=lambda T: 1.0 / T**2)
+    return _search("time_scale", feas, grid, rule, tol, none_feasible, phi=lambda T: 1.0 / T**2, progress=progress)

@@ -1,21 +1,23 @@
 """The per-node kernel of the fit's NLP: cost and constraints of one stage with exact derivatives.
 
-Built once per model and grid (SX, compiled to C when a compiler is there); the
-window NLPs (``window``) map it over their nodes. ``build_counts()`` says how many
+Built once per model and grid (SX, compiled to C when a compiler is there, the libraries
+cached on disk by ``model.compiled`` so that a later process loads them instead of
+compiling again); the window NLPs (``window``) map it over their nodes. ``build_counts()`` says how many
 kernels and NLPs this process has built.
 """
 
 from __future__ import annotations
 
+import os
 import time
 import weakref
 from collections import OrderedDict
 
 import casadi as ca
 
+from capaman_opt.model import compiled
 from capaman_opt.model.kinematics import direct_kinematics
 from capaman_opt.model.model import Model
-from capaman_opt.nlp import jit_options
 from capaman_opt.quake.fit.nodes import phi_gamma
 
 CM = 100.0  # strokes and drifts enter the NLP in cm: O(1) constraint values
@@ -126,9 +128,6 @@ class Kernel:
         self.ng, self.nq, self.k = g.shape[0], nq, k
         self._compile([z, sc, q, c], f, g, 6 if torque_rate else 0, jit)
 
-
-
-
     def _compile(self, ins: list, f: ca.SX, g: ca.SX, n_inexact: int, jit: bool) -> None:
         """The cost, gradient, Jacobian and Hessian Functions (C when ``jit`` and a compiler work).
 
@@ -144,28 +143,64 @@ class Kernel:
         jac = ca.jacobian(g, ins[0])
         t0 = time.perf_counter()
         names = ["z", "scale", "q", "c"]
-
-        def build(opts: dict) -> None:
-            self.fg = ca.Function("quake_fit_fg", ins, [f, g], names, ["f", "g"], opts)
-            self.fgrad = ca.Function("quake_fit_fgrad", ins, [f, ca.gradient(f, ins[0])], names, ["f", "grad_f"], opts)
-            self.gjac = ca.Function("quake_fit_gjac", ins, [g, jac], names, ["g", "jac_g"], opts)
-            self.hess = ca.Function(
-                "quake_fit_hess", [*ins, sigma, lam], [hess], [*names, "sigma", "lam"], ["hess"], opts
-            )
-
-        opts = jit_options(jit)
+        funs = [
+            ca.Function("quake_fit_fg", ins, [f, g], names, ["f", "g"]),
+            ca.Function("quake_fit_fgrad", ins, [f, ca.gradient(f, ins[0])], names, ["f", "grad_f"]),
+            ca.Function("quake_fit_gjac", ins, [g, jac], names, ["g", "jac_g"]),
+            ca.Function("quake_fit_hess", [*ins, sigma, lam], [hess], [*names, "sigma", "lam"], ["hess"]),
+        ]
         self.jit_error = ""
-        try:
-            build(opts)
-        except RuntimeError as e:  # a compiler that fails: the virtual machine computes the same
-            if not opts:
-                raise
-            self.jit_error = str(e).strip().splitlines()[-1][:300]
-            opts = {}
-            build(opts)
+        if jit and compiled.enabled():
+            funs, self.jit_error = _compiled(funs)
+        self.fg, self.fgrad, self.gjac, self.hess = funs
         self.build_time_s = time.perf_counter() - t0
-        self.jit = bool(opts)
+        self.jit = jit and not self.jit_error and compiled.enabled()
         self.jac_sp, self.hess_sp = jac.sparsity(), hess.sparsity()
+
+
+BETTER_OPT = "-O1"  # the Hessian kernel at -O1 runs 2-2.5x faster than at -O0, after about a minute of gcc
+_BACKGROUND = [False]
+
+
+def allow_background_compile(on: bool = True) -> None:
+    """Let a fit start compiling the Hessian kernel at -O1 in the background for later runs.
+
+    The command line turns this on (a user runs fits again); a library user or a test run
+    keeps it off, so that no compiler outlives the process unasked. ``CAPAMAN_OPT_BACKGROUND_COMPILE=0``
+    keeps it off everywhere.
+    """
+    off = os.environ.get("CAPAMAN_OPT_BACKGROUND_COMPILE", "1").strip().lower() in ("0", "false", "off", "no")
+    _BACKGROUND[0] = bool(on) and not off
+
+
+def _compiled(funs: list[ca.Function]) -> tuple[list[ca.Function], str]:
+    """(fg, fgrad, gjac, hess) compiled to C, and an error note ("" when all four were compiled).
+
+    Compiled once per machine into the model's disk cache (a later process loads them at
+    once), all four at the same time; the optimisation level falls with the graph's size,
+    since gcc's time grows faster than the graph: the 70k-instruction Hessian takes 2 s at
+    -O0 and a minute at -O1, so it is built at -O0 and, when allowed, at -O1 in the
+    background for the next runs, which then load that. fg carries its reverse derivative:
+    nlpsol differentiates the objective and constraints it is given (the other three only
+    stand in for derivatives).
+    """
+    levels = [_opt_level(fn.n_instructions()) for fn in funs]
+    better = compiled.cached(funs[3], BETTER_OPT) if levels[3] != BETTER_OPT else None
+    todo = funs if better is None else funs[:3]
+    built = compiled.compile_functions(todo, levels[: len(todo)], [True, False, False, False][: len(todo)])
+    if better is not None:
+        built.append(better)
+    elif _BACKGROUND[0] and built[3] is not funs[3] and levels[3] != BETTER_OPT:
+        compiled.compile_later(funs[3], BETTER_OPT)
+    failed = any(b is fn for b, fn in zip(built, funs, strict=True))
+    return built, "a kernel could not be compiled (see the warning); CasADi's virtual machine is used" if failed else ""
+
+
+def _opt_level(n_instructions: int) -> str:
+    """gcc's optimisation level for a kernel of this size (compile time vs run time, see ``Kernel``)."""
+    if n_instructions <= 5_000:
+        return "-O2"
+    return "-O1" if n_instructions <= 30_000 else "-O0"
 
 
 _KERNELS = ModelCache()

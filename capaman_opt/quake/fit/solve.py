@@ -35,6 +35,7 @@ def fit(
     settings: FitSettings | None = None,
     progress: Progress | None = None,
     iterations: Progress | None = None,
+    notify: Progress | None = None,
 ) -> FitResult:
     """Best feasible reproduction of a platform target within every limit.
 
@@ -51,6 +52,9 @@ def fit(
         "t_end_s", "iterations", "objective", "return_status", "success", "solve_time_s"}``.
     iterations : called at every IPOPT iteration with ``{"phase" ("window i/n"), "iter",
         "objective", "inf_pr"}`` (``nlp.NLP.solve``).
+    notify : called at each stage: ``{"stage": "build", "n_windows", "nodes"}`` before the
+        window NLP is built (or taken from the cache), ``{"stage": "solve"}`` before the
+        first window, ``{"stage": "check", "samples"}`` before the dense check.
 
     Returns
     -------
@@ -76,6 +80,8 @@ def fit(
             "respect these limits; relax them or choose another home pose.",
         )  # fmt: skip
     plan = _Plan.of(target, model, limits, st, n_t)
+    tell = notify or (lambda info: None)
+    tell({"stage": "build", "n_windows": len(plan.starts), "nodes": plan.n_win + 1})
     counts0, tb = build_counts(), time.perf_counter()
     ipopt = ipopt_options(
         # The fit has local optima: e.g. an unmapped axis drifting 5 mm to a pose of lower static
@@ -84,13 +90,15 @@ def fit(
         # monotone rule from mu = 0.1 stayed centred and took 10-15 iterations a window.
         st.max_iter, st.tol, st.ipopt, mu_strategy="monotone", mu_init=0.1,
     )  # fmt: skip
-    nlp = window_nlp(model, plan.n_win, plan.k, target.dt, limits.torque_rate is not None, st.jit, ipopt)
+    nlp = window_nlp(model, plan.n_win, plan.k, target.dt, limits.torque_rate is not None, st.jit, ipopt, limits, st)
     build_time = time.perf_counter() - tb
+    tell({"stage": "solve"})
     t_solve = time.perf_counter()
     X_all, U_all, windows = _solve_windows(nlp, plan, limits, st, progress, iterations)
     solve_time = time.perf_counter() - t_solve
     nodes, stats_out = _nodes_and_stats(plan, nlp, X_all, U_all, windows, counts0)
     stats_out.update(build_time_s=build_time, solve_time_s=solve_time)
+    tell({"stage": "check", "samples": (n_t - 1) * math.ceil(10 / plan.k) + 1})
     return finish(target, model, limits, st, nodes, windows, stats_out)
 
 

@@ -24,41 +24,69 @@ from capaman_opt.quake.fit.settings import FitSettings
 
 
 def block_matrix(
-    blocks: ca.MX, sp: ca.Sparsity, n_stages: int, nrow: int, row0: int, row_step: int, n: int
-) -> tuple[ca.MX, int]:
+    blocks: ca.MX, sp: ca.Sparsity, n_stages: int, nrow: int, row0: int, row_step: int, n: int,
+    keep: np.ndarray | None = None,
+) -> tuple[ca.MX, int]:  # fmt: skip
     """Scatter mapped per-stage blocks (local columns z_i = (x_i, u_i)) into the NLP's variable order.
 
     ``blocks`` is the (r, 12 n_stages) output of a mapped kernel, each block with sparsity
     ``sp``; stage i's rows go to ``row0 + i row_step`` (row_step = 0: the Hessian, whose
     rows are variables too). The terminal stage n has no u: its u columns are dropped.
+    ``keep`` (Jacobian only): the local rows kept, in order (the others are left out of the NLP).
     """
     lr, lc = (np.array(v) for v in sp.get_triplet())
     nnz = lr.size
     nx = 9 * (n + 1) + 3 * n
+    kept = np.ones(nnz, bool)
+    if keep is not None:
+        new_row = np.full(sp.size1(), -1)
+        new_row[keep] = np.arange(len(keep))
+        kept, lr = new_row[lr] >= 0, new_row[lr]
     rows, cols, src = [], [], []
     for i in range(n_stages):
-        keep = np.ones(nnz, bool) if i < n else (lc < 9) & (lr < 9 if row_step == 0 else True)
+        sel = kept & (np.ones(nnz, bool) if i < n else (lc < 9) & (lr < 9 if row_step == 0 else True))
 
         def glob(local: np.ndarray, i: int = i) -> np.ndarray:
             return np.where(local < 9, 9 * i + local, 9 * (n + 1) + 3 * i + (local - 9))
 
         r = glob(lr) if row_step == 0 else row0 + i * row_step + lr
-        rows.append(r[keep])
-        cols.append(glob(lc)[keep])
-        src.append(i * nnz + np.flatnonzero(keep))
+        rows.append(r[sel])
+        cols.append(glob(lc)[sel])
+        src.append(i * nnz + np.flatnonzero(sel))
     rows, cols, src = np.concatenate(rows), np.concatenate(cols), np.concatenate(src)
     order = np.lexsort((rows, cols))  # CasADi stores nonzeros column by column
     spg = ca.Sparsity.triplet(nrow, nx, rows[order].tolist(), cols[order].tolist())
     return ca.MX(spg, blocks.nz[src[order].tolist()]), nx
 
 
+def active_rows(kern: Kernel, lim: Limits, st: FitSettings) -> tuple[str, ...]:
+    """The node-row families that bound something with these limits and settings.
+
+    A family with no bound (e.g. the motor line without a torque-speed limit) would only
+    add rows, slacks and Jacobian entries to every IPOPT iteration: it is left out.
+    """
+    free = {
+        "tau": lim.torque is None,
+        "ts_plus": lim.stall_torque is None,
+        "ts_minus": lim.stall_torque is None,
+        "stroke": lim.stroke is None,
+        "r22": lim.cone is None,
+        "drift": st.drift_bound_m is None,
+    }
+    return tuple(name for name, _ in kern.rows if not free.get(name, False))
+
 
 class WindowNLP:
     """The NLP of one window of N control intervals (see the module notes), wrapping an ``nlp.NLP``."""
 
-    def __init__(self, kern: Kernel, n: int, h: float, ipopt: dict) -> None:
+    def __init__(self, kern: Kernel, n: int, h: float, ipopt: dict, active: tuple[str, ...] | None = None) -> None:
         self.n, self.k, self.h, self.kern = n, kern.k, h, kern
-        ng, nq = kern.ng, kern.nq
+        self.rows = [(name, size) for name, size in kern.rows if active is None or name in active]
+        offsets, i0 = {}, 0
+        for name, size in kern.rows:
+            offsets[name], i0 = i0, i0 + size
+        self.keep = np.concatenate([offsets[name] + np.arange(size) for name, size in self.rows])
+        ng, nq = len(self.keep), kern.nq
         nx = 9 * (n + 1) + 3 * n
         w = ca.MX.sym("w", nx)
         p = ca.MX.sym("p", 3 + N_GLOBAL + nq * (n + 1) + 1)
@@ -74,10 +102,9 @@ class WindowNLP:
         fv, gv = kern.fg.map(n + 1, *mode)(z, sc, q, c)
         rows = Rows()
         rows.add("dynamics", dyn, per_crank=False)
-        rows.add("node", ca.vec(gv), per_crank=False, explainer=self._explain_node)
+        rows.add("node", ca.vec(self._kept(gv)), per_crank=False, explainer=self._explain_node)
         rows.add("end", end, per_crank=False)
         self.ng_node, self.nq, self.nx, self.ng = ng, nq, nx, rows.n
-        self.rows = kern.rows
         custom = self._derivatives(w, p, z, sc, q, c, dyn, end, ca.jacobian(lin, w), mode)
         # lam_p would need AD through the compiled kernels; the fit does not use it.
         self.nlp = NLP(f"quake_fit_N{n}", w, ca.sum2(fv), p, rows, ipopt, {**custom, "calc_lam_p": False})
@@ -98,15 +125,18 @@ class WindowNLP:
         mode: tuple,
     ) -> dict:  # fmt: skip
         """Gradient, Jacobian and Hessian of the Lagrangian assembled from the mapped per-stage blocks."""
-        n, kern, ng, nx = self.n, self.kern, self.kern.ng, self.nx
+        n, kern, ng, nx = self.n, self.kern, self.ng_node, self.nx
         fv2, gf = kern.fgrad.map(n + 1, *mode)(z, sc, q, c)
         gv2, jg = kern.gjac.map(n + 1, *mode)(z, sc, q, c)
         grad = ca.vertcat(ca.vec(gf[0:9, :]), ca.vec(gf[9:12, 0:n]))
-        j_node, _ = block_matrix(jg, kern.jac_sp, n + 1, ng * (n + 1), 0, ng, n)
+        j_node, _ = block_matrix(jg, kern.jac_sp, n + 1, ng * (n + 1), 0, ng, n, keep=self.keep)
         jac = ca.vertcat(j_lin[0 : 9 * n, :], j_node, j_lin[9 * n :, :])
-        g2 = ca.vertcat(dyn, ca.vec(gv2), end)
+        g2 = ca.vertcat(dyn, ca.vec(self._kept(gv2)), end)
         lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", self.ng)
         lam = ca.reshape(lam_g[9 * n : 9 * n + ng * (n + 1)], ng, n + 1)
+        if ng < kern.ng:  # the rows left out have no multiplier: zero in the kernel's Hessian
+            scatter = ca.DM(ca.Sparsity.triplet(kern.ng, ng, self.keep.tolist(), list(range(ng))), 1.0)
+            lam = ca.mtimes(scatter, lam)
         hb = kern.hess.map(n + 1, *mode)(z, sc, q, c, lam_f, lam)
         hess, _ = block_matrix(hb, kern.hess_sp, n + 1, nx, 0, 0, n)
         return {
@@ -117,10 +147,14 @@ class WindowNLP:
             ),
         }
 
+    def _kept(self, gv: ca.MX) -> ca.MX:
+        """The kept rows of the mapped node constraints (all of them when none is left out)."""
+        return gv if len(self.keep) == self.kern.ng else gv[self.keep.tolist(), :]
+
     def _explain_node(self, j: int) -> RowInfo:
         """Row j of the node family: its limit row, crank (per-crank rows) and node."""
-        node, r = divmod(j, self.kern.ng)
-        for name, size in self.kern.rows:
+        node, r = divmod(j, self.ng_node)
+        for name, size in self.rows:
             if r < size:
                 return RowInfo(name, r + 1 if size == 3 else None, node)
             r -= size
@@ -154,12 +188,18 @@ class WindowNLP:
 _NLPS = ModelCache()
 
 
-def window_nlp(model: Model, n: int, k: int, dt: float, torque_rate: bool, jit: bool, ipopt: dict) -> WindowNLP:
-    """The cached NLP for this window shape (built on first use)."""
-    key = (n, k, round(dt, 12), torque_rate, jit, repr(sorted(ipopt.items())))
+def window_nlp(
+    model: Model, n: int, k: int, dt: float, torque_rate: bool, jit: bool, ipopt: dict,
+    lim: Limits | None = None, st: FitSettings | None = None,
+) -> WindowNLP:  # fmt: skip
+    """The cached NLP for this window shape (built on first use); with ``lim`` and ``st``, only
+    the node rows that bound something (``active_rows``)."""
+    kern = kernel(model, k, dt, torque_rate, jit)
+    active = active_rows(kern, lim, st) if lim is not None and st is not None else None
+    key = (n, k, round(dt, 12), torque_rate, jit, repr(sorted(ipopt.items())), active)
     nlp = _NLPS.get(model, key)
     if nlp is None:
-        nlp = WindowNLP(kernel(model, k, dt, torque_rate, jit), n, k * dt, ipopt)
+        nlp = WindowNLP(kern, n, k * dt, ipopt, active)
         count_build("nlp")
         _NLPS.put(model, key, nlp)
     return nlp  # type: ignore[return-value]
@@ -214,7 +254,11 @@ def bounds(nlp: WindowNLP, lim: Limits, st: FitSettings, scale: np.ndarray) -> t
     lbg = np.full(nlp.ng, -inf)
     ubg = np.full(nlp.ng, inf)
 
+    kept = {name for name, _ in nlp.rows}
+
     def sym(row: str, v: float) -> None:
+        if row not in kept:  # left out of this NLP: it bounds nothing
+            return
         i = nlp.node_slice(row)
         lbg[i], ubg[i] = -v, v
 
@@ -224,7 +268,7 @@ def bounds(nlp: WindowNLP, lim: Limits, st: FitSettings, scale: np.ndarray) -> t
         sym("ts_plus", 1.0 - b)
         sym("ts_minus", 1.0 - b)
     sym("stroke", up(lim.stroke) * CM)
-    if lim.cone is not None:
+    if lim.cone is not None and "r22" in kept:
         lbg[nlp.node_slice("r22")] = math.cos(lim.cone * (1.0 - b))
     # The DK must stay real whatever the limits say.
     lbg[nlp.node_slice("margin")] = 0.0 if lim.dk_margin is None else lim.dk_margin * (1.0 + b)
