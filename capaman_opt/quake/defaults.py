@@ -25,6 +25,7 @@ DEFAULT_LIMITS = Limits(
     cone=30.0 * DEG,
     dk_margin=1e-3,
     cond_max=1e4,
+    defaulted=frozenset(("torque", "speed", "alpha_min", "alpha_max", "stroke", "cone", "dk_margin", "cond_max")),
 )
 #: Bound on the condition number of the 3x3 translation-IK Jacobian d(x, y, z)/d(alpha):
 #: beyond it the motion is too close to the alpha = 90 deg singularity to be trusted.

@@ -67,6 +67,7 @@ def entry(c: LimitCheck, t_record: float) -> dict:
         "unit": c.unit,
         "label": c.label,
         "ok": c.ok,
+        "source": c.source,
     }
 
 
