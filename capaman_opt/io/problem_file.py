@@ -281,13 +281,17 @@ def load(path: str | Path) -> Problem:
     Problem. Raises InputError with ``file:line: [table] key: what was expected``.
     """
     p = Path(path)
+    return loads(read_text(p), p)
+
+
+def read_text(p: Path) -> str:
+    """The text of a problem file, or an InputError naming it."""
     try:
-        text = p.read_text(encoding="utf-8")
+        return p.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise InputError(f"{p}: no such problem file") from None
     except (OSError, UnicodeDecodeError) as e:
         raise InputError(f"{p}: cannot read the problem file ({e})") from None
-    return loads(text, p)
 
 
 def loads(text: str, path: Path | None = None) -> Problem:

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from capaman_opt.errors import InputError
-from capaman_opt.io.problem_file import Section, Source
+from capaman_opt.io.problem_file import Section, Source, read_text
 
 SURVEY_KEYS = ("catalogue", "records", "group")
 
@@ -64,12 +64,7 @@ def read(path: str | Path) -> SurveyProblem:
     InputError with file, line and key for a bad ``[survey]`` table or invalid TOML.
     """
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError(f"{p}: no such problem file") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise InputError(f"{p}: cannot read the problem file ({e})") from None
+    text = read_text(p)
     src = Source(p, text)
     try:
         doc = tomllib.loads(text)

@@ -227,17 +227,8 @@ class Model:
         Function as buffers: no conversion through CasADi matrices, which would cost more
         than the evaluation itself.
         """
-        args = [np.ascontiguousarray(x, dtype=float) for x in inputs]
-        n = args[0].shape[0]
-        fun = self.mapped(name, n)
-        outs = [np.empty((n, fun.size1_out(j))) for j in range(fun.n_out())]
-        buf, trigger = fun.buffer()
-        for i, a in enumerate(args):
-            buf.set_arg(i, memoryview(a))
-        for j, o in enumerate(outs):
-            buf.set_res(j, memoryview(o))
-        trigger()
-        return outs
+        n = np.shape(inputs[0])[0]
+        return compiled_mod.buffer_call(self.mapped(name, n), list(inputs), n)
 
     def cache_info(self) -> dict[str, int]:
         """How many mapped Functions (and their bound) and IK Functions this model holds."""
