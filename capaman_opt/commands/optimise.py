@@ -22,9 +22,9 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-from typing import TextIO
 
 from capaman_opt import timing
+from capaman_opt.commands.progress import ProgressLine  # noqa: F401 (re-exported: scripts use it)
 from capaman_opt.errors import InfeasibleError, SolverError
 from capaman_opt.io import export, problem_file
 from capaman_opt.io.timing_problem import from_problem
@@ -40,48 +40,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", metavar="DIR", help="output folder (default: results/<problem name>/)")
     p.add_argument("--force", action="store_true", help="write the crank table even when the result is not optimal")
     p.set_defaults(func=run)
-
-
-class ProgressLine:
-    """IPOPT progress on one line, rewritten in place (``\\r``) on a terminal.
-
-    On a stream that is not a terminal (a log file, CI) each phase's last state is
-    written once, as a plain line, instead of hundreds of carriage returns.
-    """
-
-    def __init__(self, stream: TextIO) -> None:
-        self.stream = stream
-        self.tty = bool(getattr(stream, "isatty", lambda: False)())
-        self.width = 0
-        self.phase = None
-        self.last = ""
-
-    def __call__(self, info: dict) -> None:
-        text = (
-            f"  {info['phase']}: iter {info['iter']:4d}  objective {info['objective']: .6e}  "
-            f"inf_pr {info['inf_pr']:.1e}"
-        )
-        if self.phase is not None and info["phase"] != self.phase:
-            self._end_line()
-        self.phase = info["phase"]
-        self.last = text
-        if self.tty:
-            self.stream.write("\r" + text.ljust(self.width))
-            self.width = len(text)
-            self.stream.flush()
-
-    def _end_line(self) -> None:
-        if self.tty and self.width:
-            self.stream.write("\n")
-        elif not self.tty and self.last:
-            self.stream.write(self.last + "\n")
-        self.stream.flush()
-        self.width = 0
-        self.last = ""
-
-    def close(self) -> None:
-        """End the line."""
-        self._end_line()
 
 
 def limit_table(checks: list) -> list[str]:
