@@ -24,7 +24,7 @@ import re
 import time
 from collections import OrderedDict
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -232,11 +232,9 @@ class RunSpec:
         """``io.quake_problem.Options`` for these record files and problem path."""
         from capaman_opt.io.quake_problem import Options
 
-        return Options(
-            records=files, problem=problem, axes=self.axes, length_scale=self.length_scale,
-            time_scale=self.time_scale, amplitude_scale=self.amplitude_scale, units=self.units, rate=self.rate,
-            home_alpha_deg=self.home_alpha_deg, record_window=self.record_window, no_search=self.no_search,
-        )  # fmt: skip
+        # every CLI option this spec carries, by Options' own field names (one list: Options')
+        shared = {f.name: getattr(self, f.name) for f in fields(Options) if f.name not in ("records", "problem")}
+        return Options(records=files, problem=problem, **shared)
 
 
 def base_row(rset: RecordSet, status: str = "", error: str = "") -> dict:
