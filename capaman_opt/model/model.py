@@ -84,7 +84,13 @@ class Evaluation:
     @property
     def cone(self) -> np.ndarray:
         """(N,) angle between the rods (Z) and the platform normal (rad)."""
-        return np.arccos(np.clip(self.R[:, 2, 2], -1.0, 1.0))
+        return cone_angle(self.R)
+
+
+def cone_angle(R: np.ndarray) -> np.ndarray:
+    """(N,) spherical-joint cone angle of (N, 3, 3) platform orientations: the angle between
+    the rods (base Z) and the platform normal (rad)."""
+    return np.arccos(np.clip(R[:, 2, 2], -1.0, 1.0))
 
 
 @dataclass(frozen=True)

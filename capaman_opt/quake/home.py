@@ -22,7 +22,7 @@ import numpy as np
 
 from capaman_opt.errors import InputError
 from capaman_opt.limits import Limits, within
-from capaman_opt.model.model import BoundedCache, IKResult, Model
+from capaman_opt.model.model import BoundedCache, IKResult, Model, cone_angle
 from capaman_opt.quake.defaults import IK_COND_MAX, IK_TOL
 from capaman_opt.quake.ground import RecordMotion
 from capaman_opt.quake.target import AXES
@@ -77,7 +77,7 @@ def kinematic_ok(model: Model, limits: Limits, ik: IKResult, ik_cond_max: float)
     a = wrap(ik.alpha, np.full(3, math.pi / 2))
     dk = model.direct(np.nan_to_num(a, nan=math.pi / 2))
     margin = np.min(dk["margin"], axis=1)
-    cone = np.arccos(np.clip(dk["R"][:, 2, 2], -1, 1))
+    cone = cone_angle(dk["R"])
     ok = ik.converged & np.all(np.isfinite(a), axis=1) & (margin >= 0.0)
     return ok & within(
         limits, np.zeros(len(a)), alpha=a, s=dk["s"], cone=cone, dk_margin=margin, ik_cond=ik.cond,
