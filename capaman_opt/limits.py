@@ -509,7 +509,14 @@ def violations(checks: list[LimitCheck]) -> list[LimitCheck]:
     return sorted((c for c in checks if not c.ok), key=lambda c: c.margin_rel)
 
 
-def sentence(c: LimitCheck, when: str = "", *, against_key: bool = False, residual_m: float | None = None) -> str:
+def sentence(
+    c: LimitCheck,
+    when: str = "",
+    *,
+    against_key: bool = False,
+    residual_m: float | None = None,
+    axis: str | None = None,
+) -> str:
     """The one sentence for a broken limit, in the user's terms.
 
     Parameters
@@ -521,6 +528,11 @@ def sentence(c: LimitCheck, when: str = "", *, against_key: bool = False, residu
         ("angle of crank 1 is 120 deg at waypoint 2, beyond alpha_max_deg = 110 deg"),
         for what no timing can change.
     residual_m : for the IK residual, the miss at the worst sample (m; inf: no solution).
+    axis : for the IK's limits ("ik", "ik_cond"), the reach verdict of an unreachable span,
+        naming the axis the target leaves the workspace on; ``residual_m`` is then the
+        distance to the nearest reachable position: "target out of reach from t = 0.9 s to
+        1 s (...), missed by 0.06 mm on axis x"; for "ik_cond", reached only beyond the
+        condition bound.
 
     Examples
     --------
@@ -530,6 +542,15 @@ def sentence(c: LimitCheck, when: str = "", *, against_key: bool = False, residu
     """
     unit = f" {c.unit}" if c.unit else ""
     at = f" {when}" if when else ""
+    if c.name == "ik" and axis is not None:
+        res = c.peak if residual_m is None else residual_m
+        miss = f"missed by {res * 1e3:.3g} mm on axis {axis}" if math.isfinite(res) else "no pose found near it"
+        return f"target out of reach{at}, {miss}"
+    if c.name == "ik_cond" and axis is not None:
+        return (
+            f"target out of reach{at}: reached only with the IK condition at {c.peak:.4g}, beyond "
+            f"{c.key} = {c.limit:.4g} (too near the alpha = 90 deg singularity)"
+        )
     if c.name == "ik":
         res = c.peak if residual_m is None else residual_m
         miss = f"misses by {res * 1e3:.3g} mm" if math.isfinite(res) else "has no solution"

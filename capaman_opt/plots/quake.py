@@ -1,16 +1,21 @@
 """Figures of earthquake reproductions (matplotlib, Agg backend, no display needed).
 
 - :func:`tracking`: target vs reproduced displacement and acceleration of H per
-  mapped axis, violation intervals shaded;
-- :func:`torque_speed` / :func:`torque_speed_ev`: crank torques and speeds against
-  their limits, the worst sample of each marked;
+  mapped axis, violation intervals shaded, unreachable spans shaded "out of reach";
+- :func:`torque_speed` / :func:`torque_speed_ev`: crank torques, speeds and prismatic
+  strokes against their limits, the worst sample of each marked;
 - :func:`rotation` / :func:`rotation_ev`: the parasitic rotation (theta, phi, psi
   from home);
 - :func:`spectra`: target vs reproduced 5 %-damped pseudo-acceleration spectra per axis.
 
 Table time on the bottom axis, record time (table time / time scale) on the top
-axis. Units on every axis. Each function returns a Figure (``matplotlib.figure.Figure``,
-no pyplot state); the caller saves it.
+axis. Units on every axis. The crank panels scale their y axis to the bulk of the data
+(:func:`_clip`: at most max(CLIP_FACTOR x the limit, the CLIP_PERCENTILE-th percentile
+of |value|)), so that the limit lines stay visible next to a peak at the workspace's
+edge, and say the clipped peak. Equal cranks (a vertical motion) stay visible: each has
+its colour, dash style and a width narrower than the one below it, and the legend
+says which coincide. Labels sit in the titles, clear of the data. Each function returns a
+Figure (``matplotlib.figure.Figure``, no pyplot state); the caller saves it.
 
 The margins are fixed in inches (``_figure``), not found by constrained layout: the
 layout engine measured every tick label again and cost more than drawing the curves
@@ -35,6 +40,12 @@ from capaman_opt.quake.verdict import Violation
 
 COLORS = ("tab:blue", "tab:orange", "tab:green")
 STYLES = ("-", "--", ":")  # so that equal cranks (a vertical motion) stay visible
+WIDTHS = (2.4, 1.5, 0.8)  # crank 1 widest, drawn first: each crank shows around the one above it
+REACH = ("ik", "ik_cond")  # the checks of the unreachable spans' verdict
+REACH_SHADE = dict(color="tab:purple", alpha=0.18, lw=0, hatch="//")
+CLIP_FACTOR = 3.0
+CLIP_PERCENTILE = 99.5
+COINCIDE_REL = 1e-2  # curves closer than this fraction of the peak are less than a line width apart: they coincide
 TARGET = dict(color="0.55", lw=2.6, alpha=0.8)
 REPRO = dict(color="tab:red", lw=0.9)
 
@@ -78,10 +89,19 @@ def _record_axis(ax: Axes, target: PlatformTarget) -> None:
     sec.tick_params(labelsize=8)
 
 
+def _shade_reach(ax: Axes, t: np.ndarray, dt: float, spans: Sequence[tuple[int, int]]) -> None:
+    """The unreachable spans (sample index pairs), hatched and labelled "out of reach"."""
+    for j, (a, b) in enumerate(spans):
+        ax.axvspan(t[a], t[b] if b > a else t[a] + dt, label="out of reach" if j == 0 else None, **REACH_SHADE)
+
+
 def _shade(ax: Axes, target: PlatformTarget, violations: Sequence[Violation]) -> None:
     t = target.t
     first = True
     for v in violations:
+        if v.check.name in REACH:
+            _shade_reach(ax, t, target.dt, v.intervals)
+            continue
         for a, b in v.intervals:
             ax.axvspan(t[a], t[b] if b > a else t[a] + target.dt, color="r", alpha=0.15, lw=0,
                        label="limit exceeded" if first else None)  # fmt: skip
@@ -131,9 +151,9 @@ def tracking(
                 d_err = np.interp(target.t, te, de) - target.disp[:, j]
                 a_err = np.interp(target.t, te, ae) - target.accel[:, j]
             for ax, err, unit, f in ((d_ax, d_err, "mm", 1e3), (a_ax, a_err, "m/s$^2$", 1.0)):
-                if np.isfinite(err).any():
-                    ax.text(0.01, 0.97, f"max |reproduced - target| = {np.nanmax(np.abs(err)) * f:.2g} {unit}",
-                            transform=ax.transAxes, fontsize=8, va="top")  # fmt: skip
+                if np.isfinite(err).any():  # in the title: clear of the data
+                    ax.set_title(f"max |reproduced - target| = {np.nanmax(np.abs(err)) * f:.2g} {unit}",
+                                 fontsize=8, loc="right")  # fmt: skip
         for ax in (d_ax, a_ax):
             _shade(ax, target, violations)
             ax.grid(True, alpha=0.3)
@@ -147,8 +167,8 @@ def tracking(
                 _record_axis(ax, target)
     if valid is not None and not np.all(valid):
         n_bad = int(np.count_nonzero(~valid))
-        axs[0, 0].text(0.01, 0.02, f"not reproduced on {n_bad} samples: the IK failed (or was not attempted after "
-                       "too many failures)", transform=axs[0, 0].transAxes, color="r", fontsize=8)  # fmt: skip
+        fig.text(0.01, 0.01, f"not reproduced on {n_bad} samples: out of reach (hatched), or not attempted after "
+                 "too many IK failures", color="r", fontsize=8)  # fmt: skip
     for ax in axs[-1]:
         ax.set_xlabel("table time t (s)")
     if title:
@@ -157,54 +177,127 @@ def tracking(
 
 
 def _worst_marker(ax: Axes, t: np.ndarray, y: np.ndarray, i: int, c: LimitCheck, unit: str) -> None:
+    """The worst sample circled; its label in the axes' right title, so it never covers the data."""
     color = "k" if c.ok else "r"
     ax.plot(t[i], y[i], "o", ms=8, mfc="none", mec=color, mew=1.6, zorder=5)
-    ax.text(
-        0.01, 0.03, f"o worst: {c.label}, {c.peak:.3g} {unit} at t = {c.t_s:.4g} s ({c.margin_rel * 100:.3g} % margin)",
-        transform=ax.transAxes, fontsize=8, va="bottom", color=color,
-        bbox=dict(boxstyle="round", fc="w", ec=color, alpha=0.85),
+    ax.set_title(
+        f"o worst: {c.label}, {c.peak:.3g} {unit} at t = {c.t_s:.4g} s ({c.margin_rel * 100:.3g} % margin)",
+        fontsize=8, loc="right", color=color,
     )  # fmt: skip
+
+
+def coincident(arr: np.ndarray) -> list[list[int]]:
+    """Groups (crank numbers, 1..3) of at least two cranks whose curves in ``arr`` (N, 3) are equal
+    within COINCIDE_REL of the largest |value| (NaN samples ignored)."""
+    ok = np.all(np.isfinite(arr), axis=1)
+    if not ok.any():
+        return []
+    a = arr[ok]
+    tol = COINCIDE_REL * max(float(np.max(np.abs(a))), 1e-300)
+    groups: list[list[int]] = []
+    for k in range(3):
+        g = next((g for g in groups if np.max(np.abs(a[:, g[0] - 1] - a[:, k])) <= tol), None)
+        if g is None:
+            groups.append([k + 1])
+        else:
+            g.append(k + 1)
+    return [g for g in groups if len(g) > 1]
+
+
+def _coincide_note(arr: np.ndarray) -> str | None:
+    """ "cranks 1-3 coincide", "cranks 1 and 2 coincide", or None."""
+    groups = coincident(arr)
+    if not groups:
+        return None
+    g = groups[0]
+    return "cranks 1-3 coincide" if len(g) == 3 else f"cranks {g[0]} and {g[1]} coincide"
+
+
+def _clip(ax: Axes, t: np.ndarray, arr: np.ndarray, bound: float | None, unit: str) -> float | None:
+    """Scale the y axis to the bulk of ``arr`` (N, 3) and say the clipped peak; returns the cap (None: not
+    clipped).
+
+    The cap is max(CLIP_FACTOR x ``bound``, the CLIP_PERCENTILE-th percentile of |arr|): a few samples
+    at the workspace's edge (rates growing like 1/sqrt of the distance to the fold) must not flatten
+    the limit lines to zero.
+    """
+    v = np.abs(arr[np.isfinite(arr)])
+    if not v.size:
+        return None
+    cap = max(CLIP_FACTOR * bound if bound is not None else 0.0, float(np.percentile(v, CLIP_PERCENTILE)))
+    peak = float(v.max())
+    if cap <= 0 or peak <= 1.1 * cap:
+        return None
+    lim = 1.1 * cap
+    ax.set_ylim(-lim, lim)
+    i, k = np.unravel_index(int(np.nanargmax(np.abs(arr))), arr.shape)
+    up = arr[i, k] > 0
+    edge = 0.96 * lim if up else -0.96 * lim
+    n_off = int(np.count_nonzero(v > lim))
+    # a marker at the edge, its words in the legend (clear of the data)
+    ax.plot(
+        t[i],
+        edge,
+        "^" if up else "v",
+        color=COLORS[k],
+        ms=7,
+        zorder=6,
+        ls="none",
+        label=f"peak {peak:.4g} {unit} at t = {t[i]:.2f} s, off scale ({n_off} sample{'s' if n_off > 1 else ''})",
+    )
+    return cap
 
 
 def _torque_speed(
     t: np.ndarray,
     tau: np.ndarray,
     speed_deg: np.ndarray,
+    stroke_mm: np.ndarray,
     index: np.ndarray,
     checks: Sequence[LimitCheck],
     limits: Limits,
     target: PlatformTarget | None,
     title: str,
+    spans: Sequence[tuple[int, int]] = (),
 ) -> Figure:
-    """Torques (N m) and speeds (deg/s) on grid ``t`` (NaN where not evaluated); ``index`` maps
-    a check's sample index to the grid."""
-    fig, axs = _figure((12, 7.5), 2, 1)
-    ta, sa = axs[:, 0]
-    for k in range(3):
-        ta.plot(t, tau[:, k], color=COLORS[k], ls=STYLES[k], lw=0.9, label=f"tau{k + 1}")
-        sa.plot(t, speed_deg[:, k], color=COLORS[k], ls=STYLES[k], lw=0.9, label=f"alphadot{k + 1}")
-    for ax, bound, unit in ((ta, limits.torque, 1.0), (sa, limits.speed, DEG)):
+    """Torques (N m), speeds (deg/s) and strokes (mm) on grid ``t`` (NaN where not evaluated); ``index``
+    maps a check's sample index to the grid; ``spans`` the unreachable spans (grid indices)."""
+    fig, axs = _figure((12, 10.0), 3, 1, hspace_in=0.55)
+    panels = (
+        (axs[0, 0], "torque", tau, "N m", limits.torque, "tau", "crank torque (N m)",
+         "(a) crank torques against the torque limit"),
+        (axs[1, 0], "speed", speed_deg, "deg/s", None if limits.speed is None else limits.speed / DEG, "alphadot",
+         "crank speed (deg/s)", "(b) crank speeds against the speed limit"),
+        (axs[2, 0], "stroke", stroke_mm, "mm", None if limits.stroke is None else limits.stroke * 1e3, "s",
+         "prismatic stroke (mm)", "(c) prismatic strokes against the stroke limit"),
+    )  # fmt: skip
+    dt = float(t[1] - t[0]) if len(t) > 1 else 0.0
+    for ax, name, arr, unit, bound, sym, ylabel, head in panels:
+        for k in range(3):
+            ax.plot(t, arr[:, k], color=COLORS[k], ls=STYLES[k], lw=WIDTHS[k], zorder=2 + k, label=f"{sym}{k + 1}")
         if bound is not None:
             for sg in (1, -1):
-                ax.axhline(sg * bound / unit, color="r", ls="--", lw=1.0, label="limit" if sg > 0 else None)
-    for ax, name, arr, unit in ((ta, "torque", tau, "N m"), (sa, "speed", speed_deg, "deg/s")):
+                ax.axhline(sg * bound, color="r", ls="--", lw=1.0, label="limit" if sg > 0 else None)
+        if spans:
+            _shade_reach(ax, t, dt, spans)
         cs = [c for c in checks if c.name == name]
         if cs:
             w = min(cs, key=lambda c: c.margin_rel)
-            _worst_marker(ax, t, arr[:, (w.crank or 1) - 1], int(index[w.index]), w, unit)
+            # the stroke check is in m, the panel in mm
+            _worst_marker(ax, t, arr[:, (w.crank or 1) - 1], int(index[w.index]), w, w.unit)
         elif np.isfinite(arr).any():  # no limit set: mark the largest value anyway
             i, k = np.unravel_index(int(np.nanargmax(np.abs(arr))), arr.shape)
             ax.plot(t[i], arr[i, k], "o", ms=8, mfc="none", mec="k", mew=1.6)
+        _clip(ax, t, arr, bound, unit)
         ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=8, ncol=4, loc="upper right")
-    ta.set_ylabel("crank torque (N m)")
-    sa.set_ylabel("crank speed (deg/s)")
-    ta.set_title("(a) crank torques against the torque limit", fontsize=10, loc="left")
-    sa.set_title("(b) crank speeds against the speed limit", fontsize=10, loc="left")
-    sa.set_xlabel("table time t (s)")
-    sa.set_xlim(t[0], t[-1])
+        ncol = len(ax.get_legend_handles_labels()[0])
+        ax.legend(fontsize=8, ncol=ncol, loc="upper left", title=_coincide_note(arr), title_fontsize=8)
+        ax.set_ylabel(ylabel)
+        ax.set_title(head, fontsize=10, loc="left")
+    axs[-1, 0].set_xlabel("table time t (s)")
+    axs[-1, 0].set_xlim(t[0], t[-1])
     if target is not None:
-        _record_axis(ta, target)
+        _record_axis(axs[0, 0], target)
     if title:
         fig.suptitle(title)
     return fig
@@ -213,34 +306,39 @@ def _torque_speed(
 def torque_speed_ev(
     ev: Evaluation, checks: Sequence[LimitCheck], limits: Limits, target: PlatformTarget | None, title: str = ""
 ) -> Figure:
-    """Crank torques (N m) and speeds (deg/s) of an evaluated motion against their limits, worst sample marked.
+    """Crank torques (N m), speeds (deg/s) and strokes (mm) of an evaluated motion against their limits,
+    worst sample marked.
 
     Parameters
     ----------
     ev : evaluated motion.
-    checks : its limit checks (the worst torque and speed checks are marked).
+    checks : its limit checks (the worst torque, speed and stroke checks are marked).
     limits : bounds drawn as lines.
     target : for the record-time axis (optional).
     """
     idx = np.arange(len(ev.t))
-    return _torque_speed(ev.t, ev.tau, np.degrees(ev.traj.alpha_dot), idx, checks, limits, target, title)
+    return _torque_speed(ev.t, ev.tau, np.degrees(ev.traj.alpha_dot), ev.s * 1e3, idx, checks, limits, target, title)
 
 
 def torque_speed(qc: QuakeCheck, title: str = "") -> Figure:
-    """Torques and speeds of a feasibility check on the target's grid; gaps where the IK failed."""
+    """Torques, speeds and strokes of a feasibility check on the target's grid; gaps where the IK failed,
+    the unreachable spans hatched."""
     if qc.evaluation is None:
         return _empty("no sample could be evaluated: the IK failed everywhere", title)
     ev, tg = qc.evaluation, qc.target
     idx = np.flatnonzero(qc.valid)
-    tau = np.full((len(tg.t), 3), np.nan)
-    spd = np.full((len(tg.t), 3), np.nan)
-    tau[idx], spd[idx] = ev.tau, np.degrees(ev.traj.alpha_dot)
-    checks = [c for c in qc.checks if c.name not in ("ik", "ik_cond")]
-    return _torque_speed(tg.t, tau, spd, idx, checks, qc.limits, tg, title)
+    tau, spd, st = (np.full((len(tg.t), 3), np.nan) for _ in range(3))
+    tau[idx], spd[idx], st[idx] = ev.tau, np.degrees(ev.traj.alpha_dot), ev.s * 1e3
+    checks = [c for c in qc.checks if c.name not in REACH]
+    spans = [(sp.start, sp.end) for sp in qc.unreachable]
+    return _torque_speed(tg.t, tau, spd, st, idx, checks, qc.limits, tg, title, spans)
 
 
-def _rotation(t: np.ndarray, rot: np.ndarray, target: PlatformTarget, title: str) -> Figure:
-    """theta, phi, psi (rad, (N, 3), NaN where not evaluated) minus home, in deg."""
+def _rotation(
+    t: np.ndarray, rot: np.ndarray, target: PlatformTarget, title: str, spans: Sequence[tuple[int, int]] = ()
+) -> Figure:
+    """theta, phi, psi (rad, (N, 3), NaN where not evaluated) minus home, in deg; ``spans`` the
+    unreachable spans (grid indices), hatched."""
     fig, grid = _figure((12, 7.5), 3, 1, hspace_in=0.45)
     axs = grid[:, 0]
     for j, (ax, n) in enumerate(zip(axs, ("theta", "phi", "psi"), strict=True)):
@@ -256,6 +354,10 @@ def _rotation(t: np.ndarray, rot: np.ndarray, target: PlatformTarget, title: str
         )  # fmt: skip
         ax.set_ylabel(f"{n} - home (deg)")
         ax.grid(True, alpha=0.3)
+        if spans:
+            _shade_reach(ax, t, target.dt, spans)
+            if j == 0:
+                ax.legend(fontsize=8, loc="upper left")
         if abs(dev[i]) < 1e-6:  # zero up to round-off (e.g. phi, psi of a vertical motion): do not zoom on noise
             ax.set_ylim(-0.01, 0.01)
     axs[-1].set_xlabel("table time t (s)")
@@ -277,7 +379,7 @@ def rotation(qc: QuakeCheck, title: str = "") -> Figure:
         return _empty("no sample could be evaluated: the IK failed everywhere", title)
     rot = np.full((len(qc.target.t), 3), np.nan)
     rot[qc.valid] = qc.evaluation.pose[:, 3:6]
-    return _rotation(qc.target.t, rot, qc.target, title)
+    return _rotation(qc.target.t, rot, qc.target, title, [(sp.start, sp.end) for sp in qc.unreachable])
 
 
 def spectra(

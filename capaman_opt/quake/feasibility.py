@@ -8,13 +8,20 @@ alpha_ddot = J^-1 (a - Jdot alpha_dot), one Function compiled once per model),
 inverse dynamics (``Model.evaluate``), every limit (``limits.check``) plus the IK's
 own limits ("ik", "ik_cond"), the parasitic rotation, and verdict sentences with the
 contiguous violation intervals in table and record time (``verdict``).
+
+Reach failures are kinematic verdicts: a contiguous run of attempted samples where the
+IK fails (residual above IK_RESIDUAL_MAX, condition above ``ik_cond_max``, or no valid
+pose) is an unreachable span (``verdict.Span``), reported once, first, with how far the
+target is from the nearest reachable position (:func:`_nearest_reach`) and on which axis.
+Those samples are not evaluated: every limit (the dynamic ones above all, whose rates
+grow without bound at the workspace's fold) is taken over the reachable samples only.
 """
 
 from __future__ import annotations
 
 import weakref
 from collections import OrderedDict
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
@@ -30,7 +37,7 @@ from capaman_opt.quake.defaults import IK_CHUNK, IK_COND_MAX, IK_RESIDUAL_MAX, I
 from capaman_opt.quake.home import wrap
 from capaman_opt.quake.report import parasitic
 from capaman_opt.quake.target import PlatformTarget
-from capaman_opt.quake.verdict import Violation, exceeded, fmt_t, violation
+from capaman_opt.quake.verdict import Span, Violation, exceeded, fmt_t, reach_violation, runs, violation
 
 
 class _Rates:
@@ -54,6 +61,8 @@ class _Rates:
                         ["alpha_dot", "alpha_ddot", "margin"])  # fmt: skip
         self.f = compiled.compile_function(f) if model.compiled else f
         self.maps: OrderedDict[int, ca.Function] = OrderedDict()
+        # position of H and its Jacobian, for the nearest reachable position (only where the IK fails)
+        self.position = ca.Function("dk_position", [alpha], [dk["pose"][:3], jac])
 
     def mapped(self, n: int) -> ca.Function:
         if n in self.maps:
@@ -69,12 +78,107 @@ _RATES: weakref.WeakKeyDictionary[Model, _Rates] = weakref.WeakKeyDictionary()
 REUSE_TOL_M = 1e-12  # positions closer than this to a converged IK's are "the same" (round-off of the scaling)
 
 
-def _rates(model: Model, n: int) -> ca.Function:
-    """The mapped rates Function of ``model`` for ``n`` samples (built once per model)."""
+def _of(model: Model) -> _Rates:
     r = _RATES.get(model)
     if r is None:
         r = _RATES[model] = _Rates(model)
-    return r.mapped(n)
+    return r
+
+
+def _rates(model: Model, n: int) -> ca.Function:
+    """The mapped rates Function of ``model`` for ``n`` samples (built once per model)."""
+    return _of(model).mapped(n)
+
+
+LM_ITERATIONS = 120  # damped least-squares steps of the nearest reachable position (linear at the fold)
+LM_SAMPLES = 24  # samples of a span searched for its largest miss, evenly spaced, then around the largest
+
+
+def _nearest_reach(model: Model, pos: np.ndarray, starts: list[np.ndarray]) -> np.ndarray:
+    """(M, 3) the reachable positions of H nearest to the targets ``pos`` (M, 3) found, each from the
+    best of several starting crank angles ``starts`` ((M, 3) each, NaN rows skipped).
+
+    Levenberg-Marquardt on |DK(alpha) - target|^2: it ends on the workspace's fold, where the
+    IK Jacobian is singular and Newton cannot step, so the miss is the distance to the
+    workspace, not Newton's last iterate (which may wander far off).
+    """
+    m = pos.shape[0]
+    a = np.vstack([np.where(np.isfinite(s0), s0, starts[0]) for s0 in starts])
+    tgt = np.vstack([pos] * len(starts))
+    f = _of(model).position.map(a.shape[0])
+
+    def at(al: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        p, j = f(al.T)
+        p = np.array(p).T
+        jac = np.array(j).reshape(3, -1, 3).transpose(1, 0, 2)  # (M, 3, 3): column blocks of the map
+        cost = np.sum((p - tgt) ** 2, axis=1)
+        return p, jac, np.where(np.isfinite(cost) & np.all(np.isfinite(jac), axis=(1, 2)), cost, np.inf)
+
+    p, jac, cost = at(a)
+    lam = np.full(a.shape[0], 1e-3)
+    eye = np.eye(3)
+    for _ in range(LM_ITERATIONS):
+        jtj = np.einsum("nki,nkj->nij", jac, jac)
+        g = np.einsum("nki,nk->ni", jac, np.nan_to_num(p - tgt))
+        damp = lam[:, None, None] * (np.diagonal(jtj, axis1=1, axis2=2)[:, None, :] * eye + 1e-12 * eye)
+        step = -np.linalg.solve(np.nan_to_num(jtj) + damp, g[:, :, None])[:, :, 0]
+        p2, jac2, cost2 = at(a + step)
+        better = cost2 < cost
+        moved = np.any(better & (cost - cost2 > 1e-12 * cost))
+        a[better], p[better], jac[better], cost[better] = (a + step)[better], p2[better], jac2[better], cost2[better]
+        lam = np.clip(np.where(better, lam / 3.0, lam * 5.0), 1e-12, 1e12)
+        if not moved and np.all(lam[np.isfinite(cost)] > 1e6):  # no row can improve any more
+            break
+    best = np.argmin(cost.reshape(len(starts), m), axis=0)
+    return p.reshape(len(starts), m, 3)[best, np.arange(m)]
+
+
+def _spans(
+    model: Model, target: PlatformTarget, ik: IKResult, reachable: np.ndarray, attempted: np.ndarray
+) -> list[Span]:
+    """The unreachable spans: contiguous runs of attempted samples that are not reachable, each with
+    the largest distance from the target to the nearest reachable position found, and its axis."""
+    bad = attempted & ~reachable
+    if not bad.any():
+        return []
+    pos = target.positions()
+    conv = ik.converged
+    miss = np.zeros((len(pos), 3))
+    good = np.flatnonzero(conv)
+
+    def search(fail: np.ndarray) -> None:
+        """The miss at samples ``fail``: from the nearest converged sample before (else after), and
+        from Newton's end point."""
+        fail = fail[~conv[fail]]  # converged samples beyond the condition bound reach the target
+        if not fail.size:
+            return
+        before = np.searchsorted(good, fail) - 1
+        seed = (
+            ik.alpha[good[np.where(before >= 0, before, 0)]]
+            if good.size
+            else np.tile(target.home_alpha, (fail.size, 1))
+        )
+        miss[fail] = _nearest_reach(model, pos[fail], [seed, ik.alpha[fail]]) - pos[fail]
+
+    spans = runs(bad)
+    # a few samples of each span, then the samples around the largest miss of each
+    coarse = [np.unique(np.linspace(a, b, min(LM_SAMPLES, b - a + 1)).round().astype(int)) for a, b in spans]
+    search(np.concatenate(coarse))
+    fine = []
+    for c in coarse:
+        k = int(np.argmax(np.linalg.norm(miss[c], axis=1)))
+        lo, hi = c[max(k - 1, 0)], c[min(k + 1, len(c) - 1)]
+        fine.append(np.setdiff1d(np.unique(np.linspace(lo, hi, min(LM_SAMPLES, hi - lo + 1)).round().astype(int)), c))
+    search(np.concatenate(fine))
+    dist = np.linalg.norm(miss, axis=1)
+    out = []
+    for a, b in spans:
+        w = a + int(np.argmax(dist[a : b + 1]))
+        # the axis the target leaves on: its largest excursion from home there (the nearest reachable
+        # position may lie mostly along another axis, e.g. below a fold reached along x)
+        axis = target.axes[int(np.argmax(np.abs(target.disp[w])))]
+        out.append(Span(a, b, float(dist[w]), axis, w, bool(conv[a : b + 1].all()), miss[w]))
+    return out
 
 
 @dataclass
@@ -87,13 +191,14 @@ class QuakeCheck:
     limits : the limits used.
     ik : IK result on every sample.
     alpha, alpha_dot, alpha_ddot : (N, 3) crank motion on every sample (NaN where the IK failed).
-    valid : (N,) samples where the IK converged and the pose is real (evaluated).
+    valid : (N,) reachable samples: the IK converged within ``ik_cond_max`` and the pose is real (evaluated).
     evaluation : model evaluation of the valid samples (None if there are none).
     checks : every limit (LimitCheck) on the valid samples, plus "ik" and "ik_cond".
     violations : the violated ones, worst first, with intervals and sentences.
     parasitic : per rotation angle (theta, phi, psi) its deviation from home: peak, RMS (deg).
     ik_cond_max : the IK conditioning bound used.
     attempted : (N,) samples the IK was run on (False after too many IK failures).
+    unreachable : the unreachable spans (attempted samples where the IK fails), in time order.
     """
 
     target: PlatformTarget
@@ -109,6 +214,7 @@ class QuakeCheck:
     parasitic: dict[str, dict[str, float]]
     ik_cond_max: float = IK_COND_MAX
     attempted: np.ndarray | None = None
+    unreachable: list[Span] = field(default_factory=list)
 
     @property
     def feasible(self) -> bool:
@@ -233,7 +339,9 @@ def check(
     -------
     QuakeCheck; ``feasible`` is False if any limit is exceeded (beyond 0.1 %) or
     the IK fails anywhere ("ik": no pose reaches the target; "ik_cond": too close
-    to the alpha = 90 deg singularity).
+    to the alpha = 90 deg singularity). Where it fails, the samples form the
+    unreachable spans (``unreachable``), one verdict, first; every limit is taken
+    over the reachable samples only (``valid``).
     """
     pos = target.positions()
     ik = _reused_ik(model, pos, reuse) if reuse is not None else None
@@ -245,8 +353,11 @@ def check(
     # 2 pi periodic); report the angle nearest home, the one the crank can have.
     wrapped = wrap(ik.alpha, target.home_alpha)
     ik = IKResult(wrapped, ik.residual, ik.cond, ik.converged)
-    alpha = np.where(ik.converged[:, None], wrapped, np.nan)
-    ad, add, valid = _crank_rates(target, model, alpha, ik.converged)
+    ad, add, posed = _crank_rates(target, model, np.where(ik.converged[:, None], wrapped, np.nan), ik.converged)
+    # reachable: the pose is real and the IK well conditioned; only these are evaluated (every limit)
+    valid = posed & (ik.cond <= ik_cond_max)
+    spans = _spans(model, target, ik, valid, attempted)
+    alpha, ad, add = (np.where(valid[:, None], x, np.nan) for x in (wrapped, ad, add))
     idx = np.flatnonzero(valid)
     ev = None
     checks: list[LimitCheck] = []
@@ -259,12 +370,12 @@ def check(
             if not c.ok:
                 full = np.zeros(len(target.t), bool)
                 full[idx] = exceeded(c, margins)
-                viols.append(violation(c, full, int(idx[c.index]), target.t, target.t_record))
-    ik_checks, ik_viols = _ik_limits(target, ik, valid, ik_cond_max, attempted)
+                viols.append(violation(c, full, int(idx[c.index]), target.t, target.t_record, unreachable=spans))
+    ik_checks, reach = _ik_limits(target, ik, posed, ik_cond_max, attempted, spans)
     checks += ik_checks
-    viols = sorted(viols + ik_viols, key=lambda v: v.check.margin_rel)
+    viols = reach + sorted(viols, key=lambda v: v.check.margin_rel)  # the kinematic verdict first
     par = parasitic(ev, target.home_pose, None if ev is None else target.t_record[idx])
-    return QuakeCheck(target, limits, ik, alpha, ad, add, valid, ev, checks, viols, par, ik_cond_max, attempted)
+    return QuakeCheck(target, limits, ik, alpha, ad, add, valid, ev, checks, viols, par, ik_cond_max, attempted, spans)
 
 
 def _crank_rates(
@@ -285,30 +396,32 @@ def _crank_rates(
 
 
 def _ik_limits(
-    target: PlatformTarget, ik: IKResult, valid: np.ndarray, ik_cond_max: float, attempted: np.ndarray
+    target: PlatformTarget,
+    ik: IKResult,
+    posed: np.ndarray,
+    ik_cond_max: float,
+    attempted: np.ndarray,
+    spans: list[Span],
 ) -> tuple[list[LimitCheck], list[Violation]]:
     """The IK's own limits: "ik" (residual; a sample that gives no valid pose counts as missed) and
-    "ik_cond" (Jacobian conditioning, on the converged samples), with their violations."""
+    "ik_cond" (Jacobian conditioning, on the converged samples); their one verdict is the unreachable
+    spans' (``verdict.reach_violation``), plus the samples not attempted."""
     t = target.t
-    res = np.where(valid & np.isfinite(ik.residual), ik.residual, np.inf)
+    res = np.where(posed & np.isfinite(ik.residual), ik.residual, np.inf)
     cond = np.where(ik.converged, ik.cond, 0.0) if ik.converged.any() else None
     margins = sample_margins(
         Limits(), t, ik_residual=res, ik_residual_max=IK_RESIDUAL_MAX, ik_cond=cond, ik_cond_max=ik_cond_max
     )
     checks = worst(margins)
-    viols = []
-    for c in checks:
-        if c.ok:
-            continue
-        if c.name == "ik":
-            v = violation(c, ~valid & attempted, c.index, t, target.t_record, residual_m=float(ik.residual[c.index]))
-            if not attempted.all():
-                stop = int(np.flatnonzero(~attempted)[0])
-                v.sentence += (
-                    f"; the check stopped after {int(np.count_nonzero(~valid & attempted))} failed IK samples, "
-                    f"the motion after t = {fmt_t(t[stop])} s was not checked"
-                )
-        else:
-            v = violation(c, exceeded(c, margins), c.index, t, target.t_record)
-        viols.append(v)
-    return checks, viols
+    if not spans:
+        return checks, []
+    by = {c.name: c for c in checks}
+    v = reach_violation(spans, by["ik"], by.get("ik_cond"), t, target.t_record)
+    if not attempted.all():
+        stop = int(np.flatnonzero(~attempted)[0])
+        failed = sum(sp.samples for sp in spans)
+        v.sentence += (
+            f"; the check stopped after {failed} failed IK samples, the motion after t = {fmt_t(t[stop])} s "
+            "was not checked"
+        )
+    return checks, [v]
