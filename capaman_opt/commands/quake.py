@@ -211,17 +211,18 @@ def run_check(args: argparse.Namespace) -> int:
     report["files"] = ["report.json", *written]
     report["versions"] = export.versions()
     export.write_json(d / "report.json", report)
-    _print_check(job.name, report, d)
+    _print_check(job.name, report, d, checked=_checked(run.check.checks))
     return 0 if report["feasible"] else 3
 
 
-FIT_FIGURES = ("tracking.png", "torque_speed.png", "spectra.png", "parasitic_rotation.png")
+FIT_FIGURES = ("tracking.png", "torque_speed.png", "spectra.png", "parasitic_rotation.png", "peer_displacement.png")
 
 
 def _check_files(d: Path, run: runs.CheckRun, title: str) -> dict[str, bytes]:
     """The check's figures as PNG bytes, drawn first; then its crank table written when feasible
     (else a stale one removed)."""
     from capaman_opt.io import export
+    from capaman_opt.plots import peer as peer_plots
     from capaman_opt.plots import quake as quake_plots
 
     qc, target = run.check, run.target
@@ -229,6 +230,7 @@ def _check_files(d: Path, run: runs.CheckRun, title: str) -> dict[str, bytes]:
         "tracking.png": lambda: quake_plots.tracking(target, qc.evaluation, qc.valid, qc.violations, title),
         "torque_speed.png": lambda: quake_plots.torque_speed(qc, title),
         "parasitic_rotation.png": lambda: quake_plots.rotation(qc, title),
+        **peer_plots.figures(target, peer_plots.read(run.report), title),
     })  # fmt: skip
     if run.report["feasible"] and run.table is not None:
         cols = export.trajectory_columns(run.table.evaluation)
@@ -248,7 +250,16 @@ def _fmt(v: Any, unit: str = "") -> str:
     return f"{v:.4g}{u}"
 
 
-def _print_check(name: str, r: dict, d: Path) -> None:
+def _checked(checks: list) -> str:
+    """What was checked, as ``simulate`` says it (``limits.checked_summary``)."""
+    from capaman_opt.limits import checked_summary
+
+    return checked_summary(checks)
+
+
+def _print_check(name: str, r: dict, d: Path, checked: str | None = None) -> None:
+    from capaman_opt.quake.losses import processing_lines
+
     sim = r["similitude"]
     axes = ", ".join(f"{a} <- {c}" for a, c in r["axes"].items())
     word = "FEASIBLE" if r["feasible"] else "NOT FEASIBLE"
@@ -263,6 +274,8 @@ def _print_check(name: str, r: dict, d: Path) -> None:
     )
     for v in r["verdict"]:
         print(f"  - {v}")
+    if checked is not None:
+        print(f"  checked: {checked}")
     print(f"  {'limit':<13}{'crank':>6}{'peak':>14}{'limit':>14}{'margin':>13}{'t (s)':>10}{'record t (s)':>14}")
     for name, e in r["limits"].items():
         if not e.get("checked"):
@@ -282,6 +295,8 @@ def _print_check(name: str, r: dict, d: Path) -> None:
         "  parasitic rotation (from home): "
         + "; ".join(f"{k[:-4]} peak {_fmt(v['peak'], 'deg')}, RMS {_fmt(v['rms'], 'deg')}" for k, v in p.items())
     )
+    for ln in processing_lines(r):
+        print(ln)
     for k, label in (("max_length_scale", "max length scale"), ("min_time_scale", "min time scale")):
         v = r.get(k)
         why = r.get(f"{k}_reason")
@@ -336,10 +351,12 @@ class _FitProgress:
 def run_fit(args: argparse.Namespace) -> int:
     """``quake fit``: parse -> best feasible reproduction -> write; returns the exit code."""
     from capaman_opt.io import export
+    from capaman_opt.plots import peer as peer_plots
     from capaman_opt.plots import quake as quake_plots
     from capaman_opt.quake import fit as quake_fit
     from capaman_opt.quake import runs
     from capaman_opt.quake.fit.kernel import allow_background_compile
+    from capaman_opt.quake.losses import processing_lines
 
     allow_background_compile()  # the next fit on this machine finds the faster Hessian kernel
     job = _job(args)
@@ -365,6 +382,7 @@ def run_fit(args: argparse.Namespace) -> int:
         mine = _draw({
             "torque_speed.png": lambda: quake_plots.torque_speed_ev(ev, res.checks, job.limits, target, title),
             "parasitic_rotation.png": lambda: quake_plots.rotation_ev(ev, target, title),
+            **peer_plots.figures(target, job.peer, title),
         })  # fmt: skip
     except BaseException:
         with contextlib.suppress(CapamanError):
@@ -374,7 +392,7 @@ def run_fit(args: argparse.Namespace) -> int:
     cols = export.trajectory_columns(run.table)
     cols["t_record_s"] = run.table_t_record
     export.write_csv(d / "crank_table.csv", cols, blank_nan=("t_record_s",))
-    figs = _save(d, {k: ({**theirs, **mine})[k] for k in FIT_FIGURES})
+    figs = _save(d, {k: ({**theirs, **mine})[k] for k in FIT_FIGURES if k in {**theirs, **mine}})
     report["files"] = ["report.json", "crank_table.csv", *figs]
     report["versions"] = export.versions()
     export.write_json(d / "report.json", report)
@@ -387,5 +405,8 @@ def run_fit(args: argparse.Namespace) -> int:
         )
     for v in report["verdict"]:
         print(f"  - {v}")
+    print(f"  checked: {_checked(res.checks)}")
+    for ln in processing_lines(report):
+        print(ln)
     print(f"  wrote {d}/: {', '.join(report['files'])}")
     return 0 if res.optimal and report["within_limits"] else 3

@@ -11,13 +11,14 @@ from __future__ import annotations
 import math
 import re
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from capaman_opt.errors import InputError
 from capaman_opt.io.records import Record
 from capaman_opt.quake.defaults import DEFAULT_BAND, QUAKE_PROCESSING
+from capaman_opt.quake.losses import component_losses
 from capaman_opt.quake.processing import ProcessingSettings, process
 from capaman_opt.quake.target import AXES, axis_peaks
 
@@ -38,6 +39,8 @@ class RecordMotion:
     accel, vel, disp : (n, m) ground acceleration (m/s^2), velocity (m/s), displacement (m).
     components : per mapped axis: file, component, units, sign, description.
     settings : per mapped axis the processing record (``Ground.settings``).
+    losses : per mapped axis the peaks before and after processing and what removed them
+        (``losses.component_losses``).
     """
 
     t: np.ndarray
@@ -49,6 +52,7 @@ class RecordMotion:
     disp: np.ndarray
     components: list[dict]
     settings: list[dict]
+    losses: list[dict] = field(default_factory=list)
 
     def peaks(self) -> dict[str, dict[str, float]]:
         """Per axis: peak |disp| (m), |vel| (m/s), |accel| (m/s^2) in record units."""
@@ -104,9 +108,7 @@ def parse_axes(spec: str | Sequence[str], n_components: int, components: Sequenc
             raise InputError(f"unknown axis {s!r}; expected x, y or z (or '-' to skip a component)", key="axes")
     named = [a for a in out if a is not None]
     if len(set(named)) != len(named):
-        raise InputError(
-            f"each axis may drive one component only, got {','.join(a or '-' for a in out)}", key="axes"
-        )
+        raise InputError(f"each axis may drive one component only, got {','.join(a or '-' for a in out)}", key="axes")
     if not named:
         raise InputError("no component is mapped to an axis", key="axes")
     comp = f" ({', '.join(components)})" if components else ""
@@ -170,10 +172,12 @@ def prepare(
     i0, n = _window(min(r.n for r, _ in used), dt, window_s)
     t0 = i0 * dt
     settings = quake_processing(processing, dt)
-    acc, vel, disp, info, sets = [], [], [], [], []
+    acc, vel, disp, info, sets, losses = [], [], [], [], [], []
     for r, a in used:
         sign = -1.0 if (a == "z" and _DOWN.match(re.split(r"[_\s\[(]", r.component.strip())[0])) else 1.0
-        g = process(sign * np.asarray(r.accel[i0 : i0 + n]), dt, settings)
+        raw = sign * np.asarray(r.accel[i0 : i0 + n], float)
+        g = process(raw, dt, settings)
+        losses.append({"file": r.source, "component": r.component, **component_losses(raw, dt, settings, g)})
         acc.append(g.accel)
         vel.append(g.vel)
         disp.append(g.disp)
@@ -200,8 +204,8 @@ def prepare(
         disp=np.column_stack(disp),
         components=info,
         settings=sets,
+        losses=losses,
     )
-
 
 
 def _mapped(records: Sequence[Record], axes: Sequence[str | None] | str | None) -> list[tuple[Record, str]]:

@@ -4,7 +4,8 @@
   with ``per_crank``, and the peaks of quantities no limit bounds; :func:`fit_limits_report`
   the same entries for a fit's dense check.
 - :func:`parasitic`: the rotation of the platform away from home (theta, phi, psi).
-- :func:`check_report`, :func:`run_report`: the check's part and the common part.
+- :func:`check_report`, :func:`run_report`: the check's part and the common part;
+  :func:`unreachable_report` the check's unreachable spans.
 - :func:`peer_displacement`: our processed displacement against PEER's own.
 """
 
@@ -159,6 +160,7 @@ def check_report(qc: QuakeCheck) -> dict:
             }
             for v in qc.violations
         ],
+        "unreachable": unreachable_report(qc),
         "limits": limits_report(qc),
         "ik": {
             "samples": int(len(tg.t)),
@@ -183,6 +185,29 @@ def check_report(qc: QuakeCheck) -> dict:
         },
     }
 
+
+def unreachable_report(qc: QuakeCheck) -> list[dict]:
+    """The unreachable spans of a check, in time order (empty when every attempted sample is reachable).
+
+    Each: ``t_s``, ``t_record_s`` [start, end] (record time None on ramp rows), ``miss_mm`` (the
+    distance from the target to the nearest reachable position, largest over the span),
+    ``samples``, ``axis`` (the axis the target leaves on), ``offset_mm`` (nearest reachable
+    position minus the target, x, y, z) and ``cause`` ("no pose" or "IK condition").
+    """
+    t, tr = qc.target.t, qc.target.t_record
+    out = []
+    for sp in qc.unreachable:
+        off = sp.offset_m if sp.offset_m is not None else np.zeros(3)
+        out.append({
+            "t_s": [float(t[sp.start]), float(t[sp.end])],
+            "t_record_s": [finite_or_none(tr[sp.start]), finite_or_none(tr[sp.end])],
+            "miss_mm": sp.miss_m * 1e3,
+            "samples": sp.samples,
+            "axis": sp.axis,
+            "offset_mm": [float(x) * 1e3 for x in off],
+            "cause": "IK condition" if sp.cond_only else "no pose",
+        })  # fmt: skip
+    return out
 
 
 def run_report(
@@ -222,6 +247,7 @@ def run_report(
             "per_component": motion.settings,
             "record_window_s": [motion.t0, motion.t0 + float(motion.t[-1])],
             "record_peaks": motion.peaks(),
+            "losses": {c["axis"]: motion.losses[j] for j, c in enumerate(motion.components) if j < len(motion.losses)},
             "peer_displacement": peer_displacement(motion, peer or {}),
         },
         "ramp": target.info["ramp"],
