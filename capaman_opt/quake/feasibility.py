@@ -41,7 +41,7 @@ from capaman_opt.quake.verdict import Span, Violation, exceeded, fmt_t, reach_vi
 
 
 class _Rates:
-    """(alpha, v, a) -> (alpha_dot, alpha_ddot, DK margin) by the exact IK Jacobian for one model.
+    """(alpha, v, a) -> (alpha_dot, alpha_ddot, DK margin, det J) by the exact IK Jacobian for one model.
 
     Compiled with the model (``model.compiled``: C, cached on disk), mapped per sample
     count in a small LRU (a check and its export-rate twin, the scale searches' grids).
@@ -57,8 +57,9 @@ class _Rates:
         # Jdot u = d/dt(J u) at fixed u: jtimes of J u along u (AD, not by hand).
         bias = ca.jtimes(ca.mtimes(jac, u), alpha, u)
         add = ca.solve(jac, a - ca.substitute(bias, u, ad))
-        f = ca.Function("ik_rates", [alpha, v, a], [ad, add, dk["margin"]], ["alpha", "v", "a"],
-                        ["alpha_dot", "alpha_ddot", "margin"])  # fmt: skip
+        # det J: its sign is the assembly branch (it changes only through det J = 0, the fold)
+        f = ca.Function("ik_rates", [alpha, v, a], [ad, add, dk["margin"], ca.det(jac)], ["alpha", "v", "a"],
+                        ["alpha_dot", "alpha_ddot", "margin", "det"])  # fmt: skip
         self.f = compiled.compile_function(f) if model.compiled else f
         self.maps: OrderedDict[int, ca.Function] = OrderedDict()
         # position of H and its Jacobian, for the nearest reachable position (only where the IK fails)
@@ -353,7 +354,12 @@ def check(
     # 2 pi periodic); report the angle nearest home, the one the crank can have.
     wrapped = wrap(ik.alpha, target.home_alpha)
     ik = IKResult(wrapped, ik.residual, ik.cond, ik.converged)
-    ad, add, posed = _crank_rates(target, model, np.where(ik.converged[:, None], wrapped, np.nan), ik.converged)
+    ad, add, posed, det = _crank_rates(target, model, np.where(ik.converged[:, None], wrapped, np.nan), ik.converged)
+    other = _other_branch(model, target, ik, det)
+    if other.any():  # solved again from home; what stays on the other branch is not this table's pose
+        ik = _home_branch(model, target, pos, ik, other)
+        wrapped = ik.alpha
+        ad, add, posed, det = _crank_rates(target, model, np.where(ik.converged[:, None], wrapped, np.nan), ik.converged)
     # reachable: the pose is real and the IK well conditioned; only these are evaluated (every limit)
     valid = posed & (ik.cond <= ik_cond_max)
     spans = _spans(model, target, ik, valid, attempted)
@@ -388,11 +394,43 @@ def _crank_rates(
     acc = np.zeros((n, 3))
     vel[:, target.axis_index] = target.vel
     acc[:, target.axis_index] = target.accel
-    ad, add, margin = compiled.buffer_call(_rates(model, n), [np.nan_to_num(alpha, nan=1.0), vel, acc], n)
+    ad, add, margin, det = compiled.buffer_call(_rates(model, n), [np.nan_to_num(alpha, nan=1.0), vel, acc], n)
     finite = np.all(np.isfinite(alpha) & np.isfinite(ad) & np.isfinite(add), axis=1)
     with np.errstate(invalid="ignore"):
         valid = converged & finite & (np.min(margin, axis=1) > 0)
-    return np.where(valid[:, None], ad, np.nan), np.where(valid[:, None], add, np.nan), valid
+    return np.where(valid[:, None], ad, np.nan), np.where(valid[:, None], add, np.nan), valid, det.reshape(-1)
+
+
+def _other_branch(model: Model, target: PlatformTarget, ik: IKResult, det: np.ndarray) -> np.ndarray:
+    """Converged samples on another assembly branch than home's (det J of the other sign).
+
+    A crank motion from home cannot change branch without passing det J = 0 (the workspace
+    fold, infinite IK condition), so such a solution is a pose of the same platform position
+    that the table, coming from home, cannot take: after an out-of-reach span Newton may land
+    there (e.g. every crank at 110.9 deg instead of home's 69.1 deg, theta 30 deg off).
+    """
+    det0 = float(np.linalg.det(np.array(_of(model).position(target.home_alpha)[1])))
+    return ik.converged & (np.sign(det) != np.sign(det0))
+
+
+def _home_branch(model: Model, target: PlatformTarget, pos: np.ndarray, ik: IKResult, other: np.ndarray) -> IKResult:
+    """The IK of the ``other``-branch samples solved again, each run of them from home; what still lands
+    on the other branch counts as not reached (no pose of this table's assembly)."""
+    idx = np.flatnonzero(other)
+    starts = np.flatnonzero(np.diff(idx, prepend=-2) > 1)
+    r = model.inverse(pos[idx], ("x", "y", "z"), alpha0=np.tile(target.home_alpha, (starts.size, 1)), tol=IK_TOL,
+                      starts=starts)  # fmt: skip
+    alpha, res, cond, conv = ik.alpha.copy(), ik.residual.copy(), ik.cond.copy(), ik.converged.copy()
+    alpha[idx], res[idx], cond[idx], conv[idx] = wrap(r.alpha, target.home_alpha), r.residual, r.cond, r.converged
+    fixed = IKResult(alpha, res, cond, conv)
+    n = len(pos)
+    vel = np.zeros((n, 3))
+    _, _, _, det = compiled.buffer_call(_rates(model, n), [np.nan_to_num(alpha, nan=1.0), vel, vel], n)
+    still = _other_branch(model, target, fixed, det.reshape(-1))
+    conv[still] = False
+    res[still] = np.inf  # a pose of the other assembly reaches the point, not this one
+    alpha[still] = target.home_alpha  # a seed on this branch for the nearest reachable position
+    return IKResult(alpha, res, cond, conv)
 
 
 def _ik_limits(

@@ -230,3 +230,30 @@ def test_fit_screen_lists_what_was_checked(tmp_path: Path, capsys: pytest.Captur
     # the limits given, and the structural ones the problem left out, marked as defaults
     for word in ("torque", "speed", "stroke", "cone (default)", "DK margin (default)"):
         assert word in line, line
+
+
+def _det_fd(model: Model, alpha: np.ndarray, h: float = 1e-6) -> float:
+    """det of d(x, y, z)/d(alpha) by central differences of ``Model.direct`` (independent of the check)."""
+    cols = []
+    for k in range(3):
+        e = np.zeros(3)
+        e[k] = h
+        p1 = np.ravel(model.direct(alpha + e)["pose"])[:3]
+        p0 = np.ravel(model.direct(alpha - e)["pose"])[:3]
+        cols.append((p1 - p0) / (2 * h))
+    return float(np.linalg.det(np.column_stack(cols)))
+
+
+def test_after_the_span_the_cranks_stay_on_home_s_assembly(case: tuple, model: Model) -> None:
+    """Back from out of reach, the table takes its own pose again, not the other assembly of the same point
+    (Newton warm-started at the fold used to land on every crank near 111 deg instead of 69 deg)."""
+    tg, qc, _ = case
+    end = qc.unreachable[-1].end
+    after = np.flatnonzero(qc.valid)
+    after = after[after > end]
+    assert after.size > 10
+    s0 = np.sign(_det_fd(model, home_alpha()))
+    for i in after[:: max(1, after.size // 12)]:
+        assert np.sign(_det_fd(model, qc.alpha[i])) == s0
+    # the target ends at home at rest: so must the cranks
+    np.testing.assert_allclose(qc.alpha[-1], home_alpha(), atol=1e-7)
