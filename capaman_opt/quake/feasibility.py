@@ -354,12 +354,12 @@ def check(
     # 2 pi periodic); report the angle nearest home, the one the crank can have.
     wrapped = wrap(ik.alpha, target.home_alpha)
     ik = IKResult(wrapped, ik.residual, ik.cond, ik.converged)
-    ad, add, posed, det = _crank_rates(target, model, np.where(ik.converged[:, None], wrapped, np.nan), ik.converged)
+    ad, add, posed, det = _crank_rates(target, model, _where_converged(ik, wrapped), ik.converged)
     other = _other_branch(model, target, ik, det)
     if other.any():  # solved again from home; what stays on the other branch is not this table's pose
         ik = _home_branch(model, target, pos, ik, other)
         wrapped = ik.alpha
-        ad, add, posed, det = _crank_rates(target, model, np.where(ik.converged[:, None], wrapped, np.nan), ik.converged)
+        ad, add, posed, det = _crank_rates(target, model, _where_converged(ik, wrapped), ik.converged)
     # reachable: the pose is real and the IK well conditioned; only these are evaluated (every limit)
     valid = posed & (ik.cond <= ik_cond_max)
     spans = _spans(model, target, ik, valid, attempted)
@@ -399,6 +399,10 @@ def _crank_rates(
     with np.errstate(invalid="ignore"):
         valid = converged & finite & (np.min(margin, axis=1) > 0)
     return np.where(valid[:, None], ad, np.nan), np.where(valid[:, None], add, np.nan), valid, det.reshape(-1)
+
+
+def _where_converged(ik: IKResult, alpha: np.ndarray) -> np.ndarray:
+    return np.where(ik.converged[:, None], alpha, np.nan)
 
 
 def _other_branch(model: Model, target: PlatformTarget, ik: IKResult, det: np.ndarray) -> np.ndarray:
