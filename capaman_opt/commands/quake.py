@@ -71,6 +71,8 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rate", metavar="HZ", help="solve rate in table time (default: the record's own samples)")
     p.add_argument("--home-alpha-deg", metavar="A", help="home crank angle(s), one or a1,a2,a3 (default: chosen)")
     p.add_argument("--record-window", metavar="T0,T1", help="keep record time T0..T1 s only")
+    p.add_argument("--allow-singular-home", action="store_true",
+                   help="accept a home at, beyond or too near the alpha = 90 deg singularity")  # fmt: skip
 
 
 def _missing_subverb(args: argparse.Namespace) -> int:
@@ -86,6 +88,7 @@ def _job(args: argparse.Namespace) -> runs.QuakeJob:
         time_scale=args.time_scale, amplitude_scale=args.amplitude_scale, units=args.units, rate=args.rate,
         home_alpha_deg=args.home_alpha_deg, record_window=args.record_window,
         no_search=bool(getattr(args, "no_search", False)),
+        allow_singular_home=bool(getattr(args, "allow_singular_home", False)),
     )  # fmt: skip
     return quake_problem.read(opts)
 

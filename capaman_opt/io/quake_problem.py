@@ -11,7 +11,9 @@ raise ``InputError`` with table and key as fields; ``Section.locate`` places the
     (instead of length_scale), ``home_alpha_deg`` (one or three numbers; default:
     chosen), ``rate_hz`` (solve rate; default the record's samples), ``record_window_s``
     ([start, end] of record time), ``ik_cond_max`` (1000), ``search`` (true: compute
-    max_length_scale and min_time_scale), ``scale_tol`` (1e-3), ``ramp`` (true), and a
+    max_length_scale and min_time_scale), ``scale_tol`` (1e-3), ``ramp`` (true),
+    ``allow_singular_home`` (false: a home at, beyond or too near the alpha = 90 deg
+    singularity is refused, ``quake.home.singular_home``), and a
     ``[quake.fit]`` sub-table for ``fit`` (the fields of ``FitSettings``;
     ``drift_bound_m = false`` for no bound; ``[quake.fit.ipopt]`` passes IPOPT options).
 ``[processing]``
@@ -37,12 +39,13 @@ from capaman_opt.model.params import Robot
 from capaman_opt.quake.defaults import DEFAULT_LIMITS, IK_COND_MAX, SCALE_TOL
 from capaman_opt.quake.fit import FitSettings
 from capaman_opt.quake.ground import parse_axes
+from capaman_opt.quake.home import ALLOW_KEY, singular_home
 from capaman_opt.quake.processing import ProcessingSettings, Similitude
 from capaman_opt.quake.runs import QuakeJob
 
 QUAKE_KEYS = (
     "records", "units", "axes", "length_scale", "time_scale", "amplitude_scale", "home_alpha_deg",
-    "rate_hz", "record_window_s", "ik_cond_max", "search", "scale_tol", "ramp", "fit",
+    "rate_hz", "record_window_s", "ik_cond_max", "search", "scale_tol", "ramp", "fit", "allow_singular_home",
 )  # fmt: skip
 _OFF = ("off", "none", "null")
 
@@ -62,6 +65,7 @@ class Options:
     home_alpha_deg: str | None = None
     record_window: str | None = None
     no_search: bool = False
+    allow_singular_home: bool = False
 
 
 def cli_number(text: str | None, what: str, positive: bool = True) -> float | None:
@@ -260,6 +264,18 @@ class _Quake:
             return (float(w[0]), float(w[1]))
         return None
 
+    def check_home(self, kw: dict, opts: Options, model: Model) -> None:
+        """Refuse a home at, beyond or too near the singularity now, where it was written (the file's
+        line, or --home-alpha-deg), unless ``allow_singular_home``."""
+        if kw["home"] is None or kw["allow_singular_home"]:
+            return
+        why = singular_home(model, kw["home"], kw["ik_cond_max"])
+        if why is None:
+            return
+        if opts.home_alpha_deg is not None:
+            raise InputError(why, key="--home-alpha-deg")
+        raise self.sec.locate(InputError(why, table="quake", key="home_alpha_deg"))
+
     def fit(self) -> FitSettings | None:
         if not self.has("fit"):
             return None
@@ -290,6 +306,7 @@ def read(opts: Options, problem: Problem | None = None) -> QuakeJob:
         "search": (True if not q.has("search") else q.sec.boolean("search")) and not opts.no_search,
         "tol": SCALE_TOL if not q.has("scale_tol") else q.sec.number("scale_tol", positive=True, hi=0.5),
         "fit": q.fit(),
+        "allow_singular_home": opts.allow_singular_home or (q.has(ALLOW_KEY) and bool(q.sec.boolean(ALLOW_KEY))),
     }
     if q.sec is not None:
         q.sec.finish()
@@ -303,6 +320,7 @@ def read(opts: Options, problem: Problem | None = None) -> QuakeJob:
         limits, source, model = DEFAULT_LIMITS, "default", Model(Robot())
         export_rate, as_dict = problem_file.ExportSettings().rate_hz, None
         name = "quake_" + re.sub(r"[^A-Za-z0-9_.\-]+", "_", Path(files[0]).stem)
+    q.check_home(kw, opts, model)
     return QuakeJob(
         name=name, records=records, model=model, limits=limits, limits_source=source, export_rate_hz=export_rate,
         problem=as_dict, peer=peer_series(records), **kw,

@@ -227,11 +227,59 @@ def _ray(alpha: np.ndarray, axis: str, sign: float) -> Ray:
     return Ray((float(a[0]), float(a[1]), float(a[2])), axis, float(sign))
 
 
-def home_from_alpha(
-    model: Model, limits: Limits, alpha: np.ndarray, axes: Sequence[str], how: str, ik_cond_max: float = IK_COND_MAX
-) -> HomeChoice:
-    """A HomeChoice at the given crank angles (rad), with its room on ``axes``; refuses an unusable home."""
+ALLOW_KEY = "allow_singular_home"  # the [quake] key that accepts a home at or beyond the singularity
+
+
+def singular_home(model: Model, alpha: np.ndarray, ik_cond_max: float = IK_COND_MAX) -> str | None:
+    """Why a home (rad) is at, beyond or too near the alpha = 90 deg singularity, or None when it is not.
+
+    At alpha_k = 90 deg the rod's height z_k = h_k + b_k sin(alpha_k) is at its top:
+    dz_k/dalpha_k = b_k cos(alpha_k) vanishes (MODEL.md section 6). A crank beyond it sits on
+    the far side of that fold, and the IK condition number at home measures how near it is.
+    """
     alpha = np.asarray(alpha, float).reshape(3)
+    deg = np.degrees(alpha)
+    beyond = np.flatnonzero(deg >= 90.0 - 1e-9)
+    fix = (
+        f"choose a home below 90 deg (e.g. 60-65 deg for a vertical part), or set [quake] {ALLOW_KEY} = true "
+        "to use it anyway"
+    )
+    if beyond.size:
+        k = int(beyond[0])
+        at = abs(deg[k] - 90.0) < 1e-9
+        why = (
+            "there the inverse kinematics loses rank (dz/dalpha = b cos(alpha) = 0: the rod is at its highest point)"
+            if at
+            else "the rod is past its highest point (dz/dalpha = b cos(alpha) < 0), on the far side of the fold "
+            "where the inverse kinematics loses rank, so a motion that turns the crank back towards 90 deg meets "
+            "the singularity and the IK fails there"
+        )
+        where = "at" if at else "beyond"
+        return f"crank {k + 1} at {deg[k]:.4g} deg is {where} the alpha = 90 deg singularity: {why}; {fix}"
+    pose = model.direct(alpha)["pose"][:, :3]
+    cond = float(model.inverse(pose, alpha0=alpha, tol=IK_TOL).cond[0])
+    if not cond < ik_cond_max:
+        return (
+            f"crank angles {np.round(deg, 4).tolist()} deg are so near the alpha = 90 deg singularity that the "
+            f"inverse kinematics' condition number at home is {cond:.3g}, at or above ik_cond_max = "
+            f"{ik_cond_max:g}: every sample near home would break the IK condition bound; {fix}"
+        )
+    return None
+
+
+def home_from_alpha(
+    model: Model, limits: Limits, alpha: np.ndarray, axes: Sequence[str], how: str, ik_cond_max: float = IK_COND_MAX,
+    allow_singular: bool = False,
+) -> HomeChoice:  # fmt: skip
+    """A HomeChoice at the given crank angles (rad), with its room on ``axes``; refuses an unusable home.
+
+    A home at, beyond or too near the alpha = 90 deg singularity (:func:`singular_home`) is
+    refused unless ``allow_singular``.
+    """
+    alpha = np.asarray(alpha, float).reshape(3)
+    why = None if allow_singular else singular_home(model, alpha, ik_cond_max)
+    if why is not None:
+        raise InputError(why, table="quake", key="home_alpha_deg")
     dk = model.direct(alpha)
     margin = float(np.min(dk["margin"]))
     if not margin > 0:
@@ -323,16 +371,18 @@ def choose_home(
     best = round(best, 2)
     if not best_val > 0:
         raise InputError("home: no level home pose has room on the mapped axes within the limits; give home_alpha_deg")
-    h = home_from_alpha(model, limits, np.full(3, math.radians(best)), axes, "default", ik_cond_max)
+    # its rooms already count the IK condition bound
+    h = home_from_alpha(model, limits, np.full(3, math.radians(best)), axes, "default", ik_cond_max, True)
     return h
 
 
 def resolve_home(
-    motion: RecordMotion, model: Model, limits: Limits, home: np.ndarray | None, ik_cond_max: float = IK_COND_MAX
-) -> HomeChoice:
-    """The user's home (rad) checked, or the default from :func:`choose_home` weighted by the record's peaks."""
+    motion: RecordMotion, model: Model, limits: Limits, home: np.ndarray | None, ik_cond_max: float = IK_COND_MAX,
+    allow_singular: bool = False,
+) -> HomeChoice:  # fmt: skip
+    """The user's home (rad) checked (``allow_singular``: see :func:`home_from_alpha`), or the default from
+    :func:`choose_home` weighted by the record's peaks."""
     if home is not None:
-        return home_from_alpha(model, limits, home, motion.axes, "user", ik_cond_max)
+        return home_from_alpha(model, limits, home, motion.axes, "user", ik_cond_max, allow_singular)
     demand = {a: p["disp_m"] for a, p in motion.peaks().items()}
     return choose_home(model, limits, motion.axes, demand, ik_cond_max=ik_cond_max)
-

@@ -3,10 +3,11 @@
 - **Check grid.** By default the target keeps the record's own samples (table step
   dt * time_scale), so every record sample is checked whatever the time scale; a
   solve rate (``rate_hz``) resamples the scaled target instead.
-- **Return ramp.** A quintic from the record's final displacement, velocity and
-  acceleration to rest at home is appended only when the record does not end at rest
-  (|d| > 1e-6 m, |v| > 1e-6 m/s or |a| > 1e-4 m/s^2 on a mapped axis after scaling);
-  its rows reproduce no record time (``t_record`` NaN).
+- **Return ramp.** A brake to rest and a rest-to-rest quintic back to home (``quake.ramp``:
+  it never swings beyond the record's own peak displacement) is appended only when the record
+  does not end at rest (|d| > 1e-6 m, |v| > 1e-6 m/s or |a| > 1e-4 m/s^2 on a mapped axis after
+  scaling); its rows reproduce no record time (``t_record`` NaN). ``ramp_level`` n > 0 gives
+  the n-th slower plan (``ramp.checked`` plans it under the limits).
 """
 
 from __future__ import annotations
@@ -20,50 +21,9 @@ from capaman_opt.errors import InputError
 from capaman_opt.quake.ground import RecordMotion
 from capaman_opt.quake.home import HomeChoice
 from capaman_opt.quake.processing import Similitude, resample
+from capaman_opt.quake.ramp import describe
+from capaman_opt.quake.ramp import plan as ramp_plan
 from capaman_opt.quake.target import PlatformTarget
-
-
-def _return_ramp(
-    dt: float, d: np.ndarray, v: np.ndarray, a: np.ndarray, peaks: np.ndarray, time_scale: float
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-    """Quintic per axis from (d, v, a) to rest at 0 (home).
-
-    Duration: the shortest of 0.5, 1, 2, ... 32 s of record time (times the time
-    scale) whose peak |accel| stays within max(10 % of the record's peak, |a|), its
-    peak |vel| within max(record peak, |v|) and its peak |disp| within
-    max(record peak, |d|), per axis (``peaks``: (3, m) record peaks of disp, vel,
-    accel); when none does, the one closest to those bounds. The bounds scale with the
-    record, so the ramp's length in samples does not change with the scales.
-
-    Returns
-    -------
-    disp, vel, accel : (k, m) samples after the last record sample; duration (s).
-    """
-    allowed = np.vstack([np.maximum(peaks[0], np.abs(d)), np.maximum(peaks[1], np.abs(v)),
-                         np.maximum(0.1 * peaks[2], np.abs(a))])  # fmt: skip
-    allowed = np.where(allowed > 0, allowed, 1e-300)
-    best = None
-    for rec_s in (0.5, 1.0, 2.0, 4.0, 8.0, 16.0, 32.0):
-        T = rec_s * time_scale
-        k = max(2, int(math.ceil(T / dt)))
-        T = k * dt
-        tau = dt * np.arange(1, k + 1)[:, None]
-        # c3..c5 of d + v t + a/2 t^2 + c3 t^3 + c4 t^4 + c5 t^5 with d = v = a = 0 at T
-        m = np.array([[T**3, T**4, T**5], [3 * T**2, 4 * T**3, 5 * T**4], [6 * T, 12 * T**2, 20 * T**3]])
-        rhs = -np.vstack([d + v * T + a * T**2 / 2, v + a * T, a])
-        c3, c4, c5 = np.linalg.solve(m, rhs)
-        dd = d + v * tau + a / 2 * tau**2 + c3 * tau**3 + c4 * tau**4 + c5 * tau**5
-        vv = v + a * tau + 3 * c3 * tau**2 + 4 * c4 * tau**3 + 5 * c5 * tau**4
-        aa = a + 6 * c3 * tau + 12 * c4 * tau**2 + 20 * c5 * tau**3
-        used = np.vstack([np.max(np.abs(x), axis=0) for x in (dd, vv, aa)])
-        score = float(np.max(used / allowed))
-        if best is None or score < best[0] - 1e-12:
-            best = (score, dd, vv, aa, T)
-        if score <= 1.0 + 1e-9:
-            break
-    _, dd, vv, aa, T = best
-    dd[-1], vv[-1], aa[-1] = 0.0, 0.0, 0.0  # exactly at rest at home (round-off of the solve)
-    return dd, vv, aa, T
 
 
 def to_platform(
@@ -73,6 +33,7 @@ def to_platform(
     *,
     rate_hz: float | None = None,
     ramp: bool = True,
+    ramp_level: int = 0,
 ) -> PlatformTarget:
     """Scale a processed record to table time and put it on the platform about home.
 
@@ -84,6 +45,7 @@ def to_platform(
     rate_hz : solve rate in table time (Hz); default the record's own samples
         (step dt * time_scale).
     ramp : append the return ramp to rest at home when needed (see module notes).
+    ramp_level : the ramp's plan (0 the first, n the n-th slower one; ``ramp.plan``).
 
     Returns
     -------
@@ -103,7 +65,7 @@ def to_platform(
     dt = float(t[1] - t[0])
     ramp_info: dict[str, Any] = {"added": False}
     if ramp:
-        t, disp, vel, acc, t_record, ramp_info = _with_ramp(t, disp, vel, acc, t_record, T)
+        t, disp, vel, acc, t_record, ramp_info = _with_ramp(t, disp, vel, acc, t_record, T, motion.axes, ramp_level)
     info = {
         "components": motion.components,
         "processing": motion.settings,
@@ -127,7 +89,6 @@ def to_platform(
         length_scale=L,
         info=info,
     )
-
 
 
 def _resampled(
@@ -200,24 +161,20 @@ def _quintic_hermite(s: np.ndarray) -> list[list[np.ndarray]]:
 
 
 def _with_ramp(
-    t: np.ndarray, disp: np.ndarray, vel: np.ndarray, acc: np.ndarray, t_record: np.ndarray, time_scale: float
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
+    t: np.ndarray, disp: np.ndarray, vel: np.ndarray, acc: np.ndarray, t_record: np.ndarray, time_scale: float,
+    axes: tuple[str, ...], level: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:  # fmt: skip
     """The target with the return ramp appended when it does not end at rest, and the ramp's description."""
     d1, v1, a1 = disp[-1], vel[-1], acc[-1]
     if not (np.any(np.abs(d1) > 1e-6) or np.any(np.abs(v1) > 1e-6) or np.any(np.abs(a1) > 1e-4)):
         return t, disp, vel, acc, t_record, {"added": False}
     dt = float(t[1] - t[0])
     peaks = np.vstack([np.max(np.abs(x), axis=0) for x in (disp, vel, acc)])
-    dd, vv, aa, dur = _return_ramp(dt, d1, v1, a1, peaks, time_scale)
-    k = dd.shape[0]
+    span = np.vstack([np.min(disp, axis=0), np.max(disp, axis=0)])
+    p = ramp_plan(dt, d1, v1, a1, peaks, time_scale, level, span)
+    k = p.disp.shape[0]
     t = np.concatenate([t, t[-1] + dt * np.arange(1, k + 1)])
-    disp, vel, acc = np.vstack([disp, dd]), np.vstack([vel, vv]), np.vstack([acc, aa])
+    disp, vel, acc = np.vstack([disp, p.disp]), np.vstack([vel, p.vel]), np.vstack([acc, p.accel])
     t_record = np.concatenate([t_record, np.full(k, np.nan)])
-    info = {
-        "added": True,
-        "duration_s": dur,
-        "samples": k,
-        "from": {"disp_m": d1.tolist(), "vel_mps": v1.tolist(), "accel_mps2": a1.tolist()},
-        "law": "quintic to rest at home",
-    }
-    return t, disp, vel, acc, t_record, info
+    start = {"disp_m": d1.tolist(), "vel_mps": v1.tolist(), "accel_mps2": a1.tolist()}
+    return t, disp, vel, acc, t_record, describe(p, axes, start)

@@ -12,17 +12,18 @@ from typing import Any
 
 import numpy as np
 
-from capaman_opt.limits import LimitCheck, Limits
+from capaman_opt.limits import LimitCheck, Limits, evaluation_margins
 from capaman_opt.limits import check as check_limits
 from capaman_opt.model.model import Evaluation, Model
 from capaman_opt.nlp import Progress
 from capaman_opt.quake import fit as quake_fit
 from capaman_opt.quake.defaults import IK_COND_MAX, SCALE_TOL
-from capaman_opt.quake.feasibility import IKBase, QuakeCheck, check
+from capaman_opt.quake.feasibility import IKBase, QuakeCheck
 from capaman_opt.quake.ground import RecordMotion, prepare
 from capaman_opt.quake.home import HomeChoice, resolve_home
 from capaman_opt.quake.mapping import to_platform
 from capaman_opt.quake.processing import Similitude
+from capaman_opt.quake.ramp import RampedCheck, checked
 from capaman_opt.quake.report import check_report, fit_limits_report, parasitic, run_report
 from capaman_opt.quake.search import ScaleSearch, max_length_scale, min_time_scale
 from capaman_opt.quake.target import PlatformTarget
@@ -44,6 +45,7 @@ class QuakeJob:
     processing : user processing settings (``ProcessingSettings`` field names).
     home : (3,) home crank angles (rad), or None to choose it.
     rate_hz, window, ramp, ik_cond_max : see ``to_platform``, ``prepare``, ``check``.
+    allow_singular_home : accept a home at or beyond the alpha = 90 deg singularity (``home_from_alpha``).
     search, tol : run the scale searches, their relative tolerance.
     model, limits, limits_source : the model, the limits and where they come from.
     export_rate_hz : rate of the exported crank table (Hz).
@@ -72,16 +74,27 @@ class QuakeJob:
     problem: dict | None = None
     fit: quake_fit.FitSettings | None = None
     peer: dict = field(default_factory=dict)
+    allow_singular_home: bool = False
 
     def prepare(self) -> tuple[RecordMotion, HomeChoice, PlatformTarget]:
         """Processed record, home pose and platform target on the solve grid."""
         motion = prepare(self.records, self.axes, self.processing, self.window)
-        home = resolve_home(motion, self.model, self.limits, self.home, self.ik_cond_max)
+        home = resolve_home(motion, self.model, self.limits, self.home, self.ik_cond_max, self.allow_singular_home)
         return motion, home, self.target(motion, home, self.rate_hz)
 
-    def target(self, motion: RecordMotion, home: HomeChoice, rate_hz: float | None) -> PlatformTarget:
-        """The platform target at ``rate_hz`` (None: the record's samples)."""
-        return to_platform(motion, self.similitude, home, rate_hz=rate_hz, ramp=self.ramp)
+    def target(
+        self, motion: RecordMotion, home: HomeChoice, rate_hz: float | None, ramp_level: int = 0
+    ) -> PlatformTarget:
+        """The platform target at ``rate_hz`` (None: the record's samples), its return ramp of plan ``ramp_level``."""
+        return to_platform(motion, self.similitude, home, rate_hz=rate_hz, ramp=self.ramp, ramp_level=ramp_level)
+
+    def ramped(
+        self, motion: RecordMotion, home: HomeChoice, rate_hz: float | None, mode: str, start: int = 0,
+        progress: Progress | None = None,
+    ) -> RampedCheck:  # fmt: skip
+        """The check at ``rate_hz`` with its return ramp planned under the limits (``ramp.checked``)."""
+        return checked(lambda k: self.target(motion, home, rate_hz, k), self.model, self.limits, mode=mode,
+                       start=start, ik_cond_max=self.ik_cond_max, progress=progress)  # fmt: skip
 
     def report(self, motion: RecordMotion, home: HomeChoice, target: PlatformTarget) -> dict:
         """The part of report.json common to check and fit."""
@@ -116,19 +129,21 @@ def run_check(
     process) and returns its join: the two scale searches are independent, so the time-scale
     one runs aside, without progress, while the length-scale one runs here.
     """
-    motion, home, target = job.prepare()
-    qc = check(target, job.model, job.limits, ik_cond_max=job.ik_cond_max, progress=progress)
+    motion, home, _ = job.prepare()
+    # The return ramp (when the record ends in motion) is planned under the same limits.
+    rc = job.ramped(motion, home, job.rate_hz, "check", progress=progress)
+    qc, target = rc.check, rc.target
     report = job.report(motion, home, target)
     report.update(check_report(qc))
-    # The exported table is solved again on the export grid (exact IK there), and checked again.
+    # The exported table is solved again on the export grid (exact IK there), and checked again,
+    # its ramp planned the same way (from the plan the solve grid chose).
     table = None
     if qc.feasible:
         if job.rate_hz is not None and abs(job.rate_hz - job.export_rate_hz) < 1e-9:
             table = qc
         else:
             table_progress = None if progress is None else (lambda d: progress({**d, "phase": "table"}))
-            table = check(job.target(motion, home, job.export_rate_hz), job.model, job.limits,
-                          ik_cond_max=job.ik_cond_max, progress=table_progress)  # fmt: skip
+            table = job.ramped(motion, home, job.export_rate_hz, "check", rc.level, table_progress).check
         if not table.feasible:
             report["feasible"] = False
             report["verdict"] = [f"at the export rate {job.export_rate_hz:g} Hz: {v}" for v in table.verdict]
@@ -197,6 +212,12 @@ class FitRun:
     table_t_record: np.ndarray
 
 
+def ramp_rows_within(ev: Evaluation, limits: Limits, t_record: np.ndarray) -> bool:
+    """Every limit holds (within the checks' tolerance) on the rows of ``ev`` with no record time (the ramp)."""
+    rows = ~np.isfinite(t_record)
+    return not any(m.exceeded()[rows].any() for m in evaluation_margins(ev, limits))
+
+
 def run_fit(
     job: QuakeJob,
     progress: Progress | None = None,
@@ -209,6 +230,9 @@ def run_fit(
     iteration, each stage.
     """
     motion, home, target = job.prepare()
+    if target.info["ramp"].get("added"):
+        # The fit follows the target's return ramp: plan it under the limits first.
+        target = job.ramped(motion, home, job.rate_hz, "plan").target
     res = quake_fit.fit(target, job.model, job.limits, settings=job.fit, progress=progress, iterations=iterations,
                         notify=notify)  # fmt: skip
     ev = res.evaluation
@@ -247,4 +271,6 @@ def run_fit(
         "within_limits": all(c.ok for c in checks_x),
         "violations": [v.sentence for v in evaluation_violations(ev_x, checks_x, job.limits, t_rec_x)],
     }
+    if report["ramp"].get("added"):
+        report["ramp"] = {**report["ramp"], "table_within_limits": ramp_rows_within(ev_x, job.limits, t_rec_x)}
     return FitRun(report, target, res, ev_x, checks_x, t_rec_x)

@@ -22,11 +22,13 @@ from capaman_opt.limits import TOL, Limits
 from capaman_opt.model.model import Model
 from capaman_opt.nlp import Progress
 from capaman_opt.quake.defaults import IK_COND_MAX, L_RANGE, SCALE_TOL, T_RANGE
-from capaman_opt.quake.feasibility import IKBase, QuakeCheck, check
+from capaman_opt.quake.feasibility import IKBase, QuakeCheck
 from capaman_opt.quake.ground import RecordMotion
 from capaman_opt.quake.home import HomeChoice
 from capaman_opt.quake.mapping import to_platform
 from capaman_opt.quake.processing import Similitude
+from capaman_opt.quake.ramp import checked
+from capaman_opt.quake.target import PlatformTarget
 
 
 @dataclass
@@ -178,13 +180,20 @@ class _Feasibility:
 
     def __call__(self, s: float) -> _Trial:
         o = self.opts
-        tg = to_platform(self.motion, self.sim_of(s), self.home, rate_hz=o.rate_hz, ramp=o.ramp)
-        # Only the verdict is needed: stop the IK at the first failing chunk.
-        qc = check(tg, self.model, self.limits, ik_cond_max=o.ik_cond_max, max_failures=0, reuse=self.base)
+        sim = self.sim_of(s)
+
+        def build(level: int) -> PlatformTarget:
+            return to_platform(self.motion, sim, self.home, rate_hz=o.rate_hz, ramp=o.ramp, ramp_level=level)
+
+        # Only the verdict is needed: stop the IK at the first failing chunk. The return ramp is
+        # planned as a run's check plans it (slower ramps when it alone breaks a limit).
+        rc = checked(build, self.model, self.limits, mode="verdict", ik_cond_max=o.ik_cond_max, max_failures=0,
+                     reuse=self.base)  # fmt: skip
+        qc = rc.check
         self.base = IKBase.of(qc) or self.base
-        v = qc.violations[0] if qc.violations else None
+        v = rc.violations[0] if rc.violations else None
         key = (v.check.name, v.check.crank) if v else None
-        return _Trial(s, qc.feasible, v.sentence if v else None, key, _margins(qc))
+        return _Trial(s, rc.feasible, v.sentence if v else None, key, _margins(qc))
 
 
 @dataclass

@@ -227,6 +227,7 @@ class RunSpec:
     home_alpha_deg: str | None = None
     record_window: str | None = None
     no_search: bool = False
+    allow_singular_home: bool = False
 
     def options(self, files: list[str], problem: str | None) -> Any:
         """``io.quake_problem.Options`` for these record files and problem path."""

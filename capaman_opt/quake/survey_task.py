@@ -36,10 +36,10 @@ import numpy as np
 from capaman_opt.errors import InputError
 from capaman_opt.limits import DEG
 from capaman_opt.quake import ground
-from capaman_opt.quake.feasibility import check
 from capaman_opt.quake.home import HomeChoice, choose_home, resolve_home
 from capaman_opt.quake.mapping import to_platform
 from capaman_opt.quake.processing import Similitude, integrate
+from capaman_opt.quake.ramp import checked
 from capaman_opt.quake.runs import CheckRun, QuakeJob, run_check
 from capaman_opt.quake.survey import AXES, RecordSet, RunSpec, base_row, event_station
 
@@ -100,7 +100,7 @@ class _SurveyJob(QuakeJob):
                 self.homes[key] = choose_home(self.model, self.limits, motion.axes, None, ik_cond_max=self.ik_cond_max)
             home = self.homes[key]
         else:
-            home = resolve_home(motion, self.model, self.limits, self.home, self.ik_cond_max)
+            home = resolve_home(motion, self.model, self.limits, self.home, self.ik_cond_max, self.allow_singular_home)
         self.last = (motion, home)
         return motion, home, self.target(motion, home, self.rate_hz)
 
@@ -215,9 +215,9 @@ def _raw_peaks(records: list, motion: Any, comps: list[dict]) -> tuple[float, fl
 
 def _binding(job: _SurveyJob, motion: Any, home: HomeChoice, sim: Similitude) -> str | None:
     """The name of the worst violated limit at ``sim`` (one check, stopped at the first IK failure)."""
-    tg = to_platform(motion, sim, home, rate_hz=job.rate_hz, ramp=job.ramp)
-    qc = check(tg, job.model, job.limits, ik_cond_max=job.ik_cond_max, max_failures=0)
-    return qc.violations[0].check.name if qc.violations else None
+    rc = checked(lambda k: to_platform(motion, sim, home, rate_hz=job.rate_hz, ramp=job.ramp, ramp_level=k),
+                 job.model, job.limits, mode="verdict", ik_cond_max=job.ik_cond_max, max_failures=0)  # fmt: skip
+    return rc.violations[0].check.name if rc.violations else None
 
 
 def _search_figures(job: _SurveyJob, rep: dict, motion: Any, home: HomeChoice) -> dict:
