@@ -9,7 +9,8 @@ Exit 0 feasible, 3 infeasible, 2 bad input.
 ``fit``: the best feasible reproduction (``capaman_opt.quake.fit``); writes the fitted
 crank table, report.json with the fidelity figures, and the figures including target
 vs reproduced spectra. Exit 0 when the fit converged within every limit, 3 otherwise,
-2 bad input.
+2 bad input. A fit that did not converge, or whose table breaks a limit, writes no
+crank table (it says why) unless ``--force``, which marks it in report.json.
 
 Each verb is parse -> ``io.quake_problem.read`` -> ``quake.runs`` -> ``io.export``; the
 problem-file tables read ([quake], [quake.fit], [processing]) are described in
@@ -54,6 +55,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     c.set_defaults(func=run_check)
     f = qs.add_parser("fit", help="best feasible reproduction (optimal control) when the record is not feasible")
     _common(f)
+    f.add_argument("--force", action="store_true",
+                   help="write the crank table even when the fit did not converge or breaks a limit")  # fmt: skip
     f.set_defaults(func=run_fit)
     quake_survey.add_parser(qs)
     p.set_defaults(func=_missing_subverb, quake_parser=p)
@@ -392,11 +395,19 @@ def run_fit(args: argparse.Namespace) -> int:
             join()
         raise
     theirs = join()
-    cols = export.trajectory_columns(run.table)
-    cols["t_record_s"] = run.table_t_record
-    export.write_csv(d / "crank_table.csv", cols, blank_nan=("t_record_s",))
+    why = _fit_unfit(res, report)
+    table = ["crank_table.csv"] if not why or args.force else []
+    if table:
+        cols = export.trajectory_columns(run.table)
+        cols["t_record_s"] = run.table_t_record
+        export.write_csv(d / "crank_table.csv", cols, blank_nan=("t_record_s",))
+    else:
+        (d / "crank_table.csv").unlink(missing_ok=True)  # a stale table must not look like this run's
+    report["crank_table"].update({"written": bool(table), "not_written_because": why or None})
+    if why and table:
+        report["crank_table"]["forced"] = True
     figs = _save(d, {k: ({**theirs, **mine})[k] for k in FIT_FIGURES if k in {**theirs, **mine}})
-    report["files"] = ["report.json", "crank_table.csv", *figs]
+    report["files"] = ["report.json", *table, *figs]
     report["versions"] = export.versions()
     export.write_json(d / "report.json", report)
     print(f"{job.name}: fit {res.status} ({'optimal' if res.optimal else 'not optimal'}): {res.message}")
@@ -411,5 +422,21 @@ def run_fit(args: argparse.Namespace) -> int:
     print(f"  checked: {_checked(res.checks)}")
     for ln in processing_lines(report):
         print(ln)
+    if why and table:
+        print(f"  --force: wrote crank_table.csv although {why} (report.json crank_table.forced = true)")
+    elif why:
+        print(f"  no crank table written: {why}; --force writes it anyway, marked in report.json")
     print(f"  wrote {d}/: {', '.join(report['files'])}")
     return 0 if res.optimal and report["within_limits"] else 3
+
+
+def _fit_unfit(res: Any, report: dict) -> str:
+    """Why the fit's table must not be played as it is ("" when it may): not converged, or a limit broken."""
+    why = []
+    if not res.optimal:
+        why.append(f"the fit did not converge ({res.status})")
+    if not report["within_limits"]:
+        why.append("the fitted motion breaks a limit")
+    elif not report["crank_table"].get("within_limits", True):
+        why.append(f"the table at {report['crank_table']['rate_hz']:g} Hz breaks a limit")
+    return " and ".join(why)
