@@ -216,7 +216,10 @@ class _Quake:
             raise InputError("no RECORD given (name record files, or give --problem with [quake] records)")
         units = self.get("units", opts.units, "string")
         records: list[Record] = []
+        from_file = not opts.records
         for f in files:
+            if from_file and not Path(f).is_file():  # name where it was written, and how it was resolved
+                raise self.sec.error("records", f"{f}: file not found (paths are relative to the problem file)")
             records.extend(read_record(f, units=units))
         return files, records
 

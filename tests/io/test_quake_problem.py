@@ -53,3 +53,14 @@ def test_a_displacement_file_is_refused_in_the_users_words() -> None:
         read_record(RECORDS / "RSN6_IMPVALL.I_I-ELC180.DT2")
     msg = str(e.value)
     assert "displacement" in msg and ".AT2" in msg and "read_peer_series" not in msg
+
+
+def test_a_missing_record_of_the_problem_file_names_its_line(tmp_path) -> None:
+    from capaman_opt.io import quake_problem
+
+    p = tmp_path / "p.toml"
+    p.write_text('name = "p"\n[quake]\n\nrecords = ["nothere.AT2"]\n')
+    with pytest.raises(InputError) as e:
+        quake_problem.read(quake_problem.Options(records=[], problem=str(p)))
+    assert (e.value.file, e.value.line, e.value.table, e.value.key) == (str(p), 4, "quake", "records")
+    assert str(tmp_path / "nothere.AT2") in str(e.value) and "file not found" in str(e.value)
