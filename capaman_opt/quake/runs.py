@@ -79,8 +79,12 @@ class QuakeJob:
     def prepare(self) -> tuple[RecordMotion, HomeChoice, PlatformTarget]:
         """Processed record, home pose and platform target on the solve grid."""
         motion = prepare(self.records, self.axes, self.processing, self.window)
-        home = resolve_home(motion, self.model, self.limits, self.home, self.ik_cond_max, self.allow_singular_home)
+        home = self.home_of(motion)
         return motion, home, self.target(motion, home, self.rate_hz)
+
+    def home_of(self, motion: RecordMotion) -> HomeChoice:
+        """The home pose for ``motion``: the user's, checked, or the default (``home.resolve_home``)."""
+        return resolve_home(motion, self.model, self.limits, self.home, self.ik_cond_max, self.allow_singular_home)
 
     def target(
         self, motion: RecordMotion, home: HomeChoice, rate_hz: float | None, ramp_level: int = 0

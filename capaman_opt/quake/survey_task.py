@@ -35,8 +35,7 @@ import numpy as np
 
 from capaman_opt.errors import InputError
 from capaman_opt.limits import DEG
-from capaman_opt.quake import ground
-from capaman_opt.quake.home import HomeChoice, choose_home, resolve_home
+from capaman_opt.quake.home import HomeChoice, choose_home
 from capaman_opt.quake.mapping import to_platform
 from capaman_opt.quake.processing import Similitude, integrate
 from capaman_opt.quake.ramp import checked
@@ -83,26 +82,26 @@ def worker_setup(spec: RunSpec) -> WorkerSetup:
 
 @dataclass
 class _SurveyJob(QuakeJob):
-    """A ``QuakeJob`` whose default home of a one-axis set comes from the worker's cache.
+    """A ``QuakeJob`` whose default home of a one-axis set comes from the worker's cache
+    (its demand ratios are those of one axis: the home does not depend on the record).
 
-    ``prepare`` is ``QuakeJob.prepare`` with that one change; it keeps the motion and
-    home it made (``last``) for the row's figures and the binding-limit checks.
+    It keeps the motion and home it made (``last``) for the row's figures and the
+    binding-limit checks.
     """
 
     homes: dict = field(default_factory=dict)
     last: tuple | None = None
 
-    def prepare(self) -> tuple:
-        motion = ground.prepare(self.records, self.axes, self.processing, self.window)
+    def home_of(self, motion: Any) -> HomeChoice:
         if self.home is None and len(motion.axes) == 1:
             key = (motion.axes, self.ik_cond_max)
             if key not in self.homes:
                 self.homes[key] = choose_home(self.model, self.limits, motion.axes, None, ik_cond_max=self.ik_cond_max)
             home = self.homes[key]
         else:
-            home = resolve_home(motion, self.model, self.limits, self.home, self.ik_cond_max, self.allow_singular_home)
+            home = super().home_of(motion)
         self.last = (motion, home)
-        return motion, home, self.target(motion, home, self.rate_hz)
+        return home
 
 
 def _select(records: list, rset: RecordSet, job_axes: Any) -> tuple[list, Any]:
