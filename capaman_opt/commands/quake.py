@@ -396,16 +396,7 @@ def run_fit(args: argparse.Namespace) -> int:
         raise
     theirs = join()
     why = _fit_unfit(res, report)
-    table = ["crank_table.csv"] if not why or args.force else []
-    if table:
-        cols = export.trajectory_columns(run.table)
-        cols["t_record_s"] = run.table_t_record
-        export.write_csv(d / "crank_table.csv", cols, blank_nan=("t_record_s",))
-    else:
-        (d / "crank_table.csv").unlink(missing_ok=True)  # a stale table must not look like this run's
-    report["crank_table"].update({"written": bool(table), "not_written_because": why or None})
-    if why and table:
-        report["crank_table"]["forced"] = True
+    table = _fit_table(d, run, why, args.force)
     figs = _save(d, {k: ({**theirs, **mine})[k] for k in FIT_FIGURES if k in {**theirs, **mine}})
     report["files"] = ["report.json", *table, *figs]
     report["versions"] = export.versions()
@@ -428,6 +419,24 @@ def run_fit(args: argparse.Namespace) -> int:
         print(f"  no crank table written: {why}; --force writes it anyway, marked in report.json")
     print(f"  wrote {d}/: {', '.join(report['files'])}")
     return 0 if res.optimal and report["within_limits"] else 3
+
+
+def _fit_table(d: Path, run: runs.FitRun, why: str, force: bool) -> list[str]:
+    """Write the fit's crank table unless ``why`` (and no ``force``); a stale one is removed. Returns
+    the file written (or none) and says so in the report's ``crank_table``."""
+    from capaman_opt.io import export
+
+    table = ["crank_table.csv"] if not why or force else []
+    if table:
+        cols = export.trajectory_columns(run.table)
+        cols["t_record_s"] = run.table_t_record
+        export.write_csv(d / "crank_table.csv", cols, blank_nan=("t_record_s",))
+    else:
+        (d / "crank_table.csv").unlink(missing_ok=True)  # a stale table must not look like this run's
+    run.report["crank_table"].update({"written": bool(table), "not_written_because": why or None})
+    if why and table:
+        run.report["crank_table"]["forced"] = True
+    return table
 
 
 def _fit_unfit(res: Any, report: dict) -> str:
