@@ -14,14 +14,18 @@ Parse the problem -> ``timing.solve`` (IPOPT's progress on one updating line of 
 
 A problem that is infeasible, or a solve that did not converge or failed the dense
 check, exits with code 3 and says which constraints bind; no crank table is written
-unless ``--force``, and then the JSON says ``"optimal": false``.
+unless ``--force``, and then the JSON says ``"optimal": false``. A duration (bound) below the
+least feasible one leaves no schedule at all: nothing is written, even with ``--force``, and the
+output says why (the least feasible duration and the limits that bind at it).
 """
 
 from __future__ import annotations
 
 import argparse
+import io
 import sys
 from pathlib import Path
+from typing import Any
 
 from capaman_opt import timing
 from capaman_opt.commands.progress import ProgressLine  # noqa: F401 (re-exported: scripts use it)
@@ -31,6 +35,7 @@ from capaman_opt.io.timing_problem import from_problem
 from capaman_opt.timing import OBJECTIVE_UNITS as UNITS
 
 from . import out_dir
+from .prefork import Prefork
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -62,6 +67,15 @@ def solver_words(stats: dict) -> str:
     return f"{stats.get('solver')} and {stats.get('iterations')} interior-point iterations in {1e3 * t:.3g} ms"
 
 
+def no_schedule_words(res: timing.TimingResult) -> str:
+    """Why a result has no schedule to write: the least feasible duration and what binds there, else its message."""
+    if res.min_duration is None or "least_time_binding" not in res.stats:
+        return f"there is no schedule to write ({res.message})"
+    limits = [w.split(" at the limit")[0] for w in res.stats["least_time_binding"]]
+    at = f"; at that duration {', '.join(limits)} {'bind' if len(limits) > 1 else 'binds'}" if limits else ""
+    return f"there is no schedule to write: the least feasible duration is {res.min_duration:.6g} s{at}"
+
+
 def record(problem: problem_file.Problem, res: timing.TimingResult, rate_hz: float, samples: int | None) -> dict:
     """The JSON record of a timing result."""
     d = res.to_dict()
@@ -83,10 +97,37 @@ def record(problem: problem_file.Problem, res: timing.TimingResult, rate_hz: flo
     return d
 
 
+FIGURE_MODULES = ("matplotlib.figure", "matplotlib.backends.backend_agg", "capaman_opt.plots.timing")
+
+
+def render_figures(res: timing.TimingResult, limits: Any, label: str) -> dict[str, bytes]:
+    """The two figures of a result as PNG bytes (``plots.timing``, at its DPI)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    from capaman_opt.plots import timing as timing_plots
+
+    figs = {"timing.png": timing_plots.timing_figure(res, limits, label),
+            "phase_plane.png": timing_plots.phase_figure(res, f"{label}: phase plane")}  # fmt: skip
+    out = {}
+    for name, fig in figs.items():
+        FigureCanvasAgg(fig)
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", dpi=timing_plots.DPI)
+        out[name] = buf.getvalue()
+    return out
+
+
 def run(args: argparse.Namespace) -> int:
     """Parse -> solve -> print -> write; returns the exit code (raises for exit 3)."""
     problem = problem_file.load(Path(args.problem))
     tp, tr = from_problem(problem)
+    # matplotlib loads in a child while this process solves; the child then draws the figures
+    with Prefork(FIGURE_MODULES) as figures:
+        return _solve_and_write(args, problem, tp, tr, figures)
+
+
+def _solve_and_write(args: argparse.Namespace, problem: problem_file.Problem, tp: Any, tr: Any,
+                     figures: Prefork) -> int:  # fmt: skip
     line = ProgressLine(sys.stderr)
     try:
         res = timing.solve(tp, tr, progress=line)
@@ -99,14 +140,15 @@ def run(args: argparse.Namespace) -> int:
     d = out_dir(args.out, name)
     write = res.schedule is not None and (res.optimal or args.force)
     if write:
-        from capaman_opt.plots import timing as timing_plots  # matplotlib: only when there is something to draw
-
+        label = f"{name}: {res.objective}" + ("" if res.optimal else " (NOT OPTIMAL)")
+        figures.submit(render_figures, res, tp.limits, label)  # drawn there while the table is sampled here
         rate = problem.export.rate_hz
         ev = tp.model.evaluate(res.sample_rate(rate))
         cols = export.trajectory_columns(ev)
-        label = f"{name}: {res.objective}" + ("" if res.optimal else " (NOT OPTIMAL)")
-        # Render the figures before writing anything: a plotting failure then leaves DIR untouched.
-        timing_plots.draw_files(d, res, tp.limits, label)
+        # The figures are rendered before anything is written: a plotting failure then leaves DIR untouched.
+        for fname, png in figures.result().items():
+            with export.atomic_open(d / fname, "wb") as fh:
+                fh.write(png)
         export.write_csv(d / "crank_table.csv", cols)
         export.write_json(d / "crank_table.json", record(problem, res, rate, ev.traj.n))
     if res.optimal:
@@ -126,7 +168,9 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if write:
         print(f'  --force: wrote {d / "crank_table.csv"} and crank_table.json marked "optimal": false')
+    elif res.schedule is None:
+        print(f"  no crank table written{', even with --force' if args.force else ''}: " + no_schedule_words(res))
     else:
-        print(f"  no crank table written{'' if res.schedule is None else ' (use --force to write it anyway)'}")
+        print("  no crank table written (use --force to write it anyway)")
     err = InfeasibleError if res.status is timing.Status.INFEASIBLE else SolverError
     raise err(res.message)

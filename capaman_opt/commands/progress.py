@@ -20,10 +20,7 @@ from typing import TextIO
 
 def ipopt_text(info: dict) -> str:
     """The text of an IPOPT iteration dict."""
-    return (
-        f"  {info['phase']}: iter {info['iter']:4d}  objective {info['objective']: .6e}  "
-        f"inf_pr {info['inf_pr']:.1e}"
-    )
+    return f"  {info['phase']}: iter {info['iter']:4d}  objective {info['objective']: .6e}  inf_pr {info['inf_pr']:.1e}"
 
 
 class ProgressLine:

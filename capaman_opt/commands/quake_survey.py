@@ -25,19 +25,18 @@ import re
 import sys
 import time
 from pathlib import Path
-from typing import Any, TextIO
+from typing import TYPE_CHECKING, Any, TextIO
 
-from capaman_opt import __version__
 from capaman_opt.errors import InputError
-from capaman_opt.io import catalogue as cat
-from capaman_opt.io import export, problem_file, survey_problem
-from capaman_opt.io.survey_problem import SurveyProblem
-from capaman_opt.limits import Limits
-from capaman_opt.quake import ground, sizing, survey_task
-from capaman_opt.quake import survey as sv
-from capaman_opt.quake.defaults import DEFAULT_LIMITS
 
 from . import out_dir
+
+if TYPE_CHECKING:  # the survey's libraries (Dask, the catalogue, the record processing) load in ``run`` only,
+    # so that ``quake check --help`` and every other quake verb's parser start without them
+    from capaman_opt.io import catalogue as cat
+    from capaman_opt.io.survey_problem import SurveyProblem
+    from capaman_opt.limits import Limits
+    from capaman_opt.quake import survey as sv
 
 _OPTIONS = ("axes", "length_scale", "time_scale", "amplitude_scale", "units", "rate", "home_alpha_deg",
             "record_window", "no_search")  # fmt: skip
@@ -73,6 +72,9 @@ def add_parser(qs: argparse._SubParsersAction) -> None:
 # --------------------------------------------------------------------------- inputs
 def _sets(args: argparse.Namespace, prob: SurveyProblem | None) -> list[sv.RecordSet]:
     """The record sets: RECORDS or --catalogue, else the problem's [survey] catalogue / records, [quake] records."""
+    from capaman_opt.io import catalogue as cat
+    from capaman_opt.quake import survey as sv
+
     group = args.group or (prob.group if prob else None) or "station"
     sets: list[sv.RecordSet] = []
     if args.catalogue:
@@ -101,6 +103,11 @@ def _sets(args: argparse.Namespace, prob: SurveyProblem | None) -> list[sv.Recor
 
 
 def _spec(args: argparse.Namespace, prob: SurveyProblem | None) -> sv.RunSpec:
+    from capaman_opt import __version__
+    from capaman_opt.io import catalogue as cat
+    from capaman_opt.quake import ground
+    from capaman_opt.quake import survey as sv
+
     opts = {k: getattr(args, k) for k in _OPTIONS}
     opts["no_search"] = bool(opts["no_search"])
     if opts["axes"]:
@@ -114,6 +121,9 @@ def _spec(args: argparse.Namespace, prob: SurveyProblem | None) -> sv.RunSpec:
 
 def _problem(spec: sv.RunSpec) -> tuple[Limits, dict | None, str | None]:
     """The limits the survey checks, the problem as parsed, its name (the file's, without [survey])."""
+    from capaman_opt.io import problem_file
+    from capaman_opt.quake.defaults import DEFAULT_LIMITS
+
     if spec.problem_text is None:
         return DEFAULT_LIMITS, None, None
     p = problem_file.loads(spec.problem_text, Path(spec.problem_file))
@@ -122,6 +132,8 @@ def _problem(spec: sv.RunSpec) -> tuple[Limits, dict | None, str | None]:
 
 def _validate(spec: sv.RunSpec, sets: list[sv.RecordSet]) -> None:
     """Read the first readable set as a task would: a bad option or problem table stops here (exit 2)."""
+    from capaman_opt.quake import survey_task
+
     for s in sets:
         try:
             survey_task.read_job(spec, s)
@@ -180,6 +192,8 @@ def _engine(client: Any, args: argparse.Namespace) -> dict:
 def _compute(args: argparse.Namespace, spec: sv.RunSpec, sets: list, todo: list[int], keys: list[str],
              rows: list, store: cat.RowStore, reused_errors: int) -> tuple[dict, float]:  # fmt: skip
     """Run the missing sets on Dask; each row is stored as it arrives. Returns the engine and the wall time."""
+    from capaman_opt.quake import survey as sv
+
     t0 = time.perf_counter()
 
     def on_row(i: int, row: dict) -> None:
@@ -203,6 +217,9 @@ def _compute(args: argparse.Namespace, spec: sv.RunSpec, sets: list, todo: list[
 
 def run(args: argparse.Namespace) -> int:
     """``quake survey``: sets -> rows (reused or computed on Dask) -> survey.csv, survey.json, plots."""
+    from capaman_opt.io import catalogue as cat
+    from capaman_opt.io import survey_problem
+
     t_start = time.perf_counter()
     if args.workers is not None and args.workers < 0:
         raise InputError(f"--workers: expected 0 (this process) or a number of worker processes, got {args.workers}")
@@ -237,6 +254,10 @@ def run(args: argparse.Namespace) -> int:
 def _document(args: argparse.Namespace, spec: sv.RunSpec, sets: list, rows: list[dict], keys: list[str],
               reused: list[bool], limits: Limits, problem: dict | None, engine: dict, wall: float,
               computed: int) -> dict:  # fmt: skip
+    from capaman_opt.io import export
+    from capaman_opt.quake import sizing
+    from capaman_opt.quake import survey as sv
+
     ok = [r for r in rows if r.get("status") == "ok"]
     first = ok[0] if ok else {}
     comp_s = sum(float(r.get("elapsed_s") or 0.0) for r, re_ in zip(rows, reused, strict=True) if not re_)
@@ -287,6 +308,8 @@ def _document(args: argparse.Namespace, spec: sv.RunSpec, sets: list, rows: list
 
 
 def _write(d: Path, rows: list[dict], doc: dict, limits: Limits) -> None:
+    from capaman_opt.io import catalogue as cat
+    from capaman_opt.io import export
     from capaman_opt.plots import survey as plots
 
     sz = doc["sizing"]

@@ -119,8 +119,22 @@ def write_csv(path: Path, columns: dict[str, np.ndarray], blank_nan: tuple[str, 
         raise CapamanError(f"refusing to export a non-finite value: column {names[j]}, row {i + 1}")
     with atomic_open(path) as fh:
         fh.write(",".join(names) + "\n")
-        for row in data:
-            fh.write(",".join("" if math.isnan(v) else repr(float(v)) for v in row) + "\n")
+        for start in range(0, len(data), _CSV_CHUNK_ROWS):
+            fh.write(_csv_rows(data[start : start + _CSV_CHUNK_ROWS]))
+
+
+_CSV_CHUNK_ROWS = 4096  # rows formatted per write: bounded memory on long tables, few write calls
+
+
+def _csv_rows(block: np.ndarray) -> str:
+    """CSV lines of a (n, m) block: ``repr`` of each float (shortest round-trip form), NaN as an empty field.
+
+    ``map(repr, ...)`` over Python floats is twice as fast as a per-value expression, and gives the
+    same text. Only the blank-NaN columns can hold a NaN here (``write_csv`` refused the others), and
+    no finite value's repr contains ``nan``, so blanking the text is the same as blanking the values.
+    """
+    text = "".join([",".join(map(repr, row)) + "\n" for row in block.tolist()])
+    return text.replace("nan", "") if "nan" in text else text
 
 
 def write_json(path: Path, obj: Any) -> None:

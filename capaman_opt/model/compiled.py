@@ -29,6 +29,7 @@ import subprocess
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -277,4 +278,82 @@ def buffer_call(fun: ca.Function, inputs: list, n: int) -> list:
     for j, o in enumerate(outs):
         buf.set_res(j, memoryview(o))
     trigger()
+    return outs
+
+
+EVAL_CHUNK = 4096  # samples per call of a mapped Function on long batches (see chunked_call)
+_POOL: list = []  # the thread pool of chunked_call, made on first use, dropped in a forked child
+
+
+def _drop_pool() -> None:
+    _POOL.clear()  # a forked child has none of the parent's threads: it makes its own pool
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_drop_pool)
+
+
+def _pool(workers: int) -> Any:
+    from concurrent.futures import ThreadPoolExecutor
+
+    if not _POOL:
+        _POOL.append(ThreadPoolExecutor(max_workers=workers, thread_name_prefix="capaman_opt_eval"))
+    return _POOL[0]
+
+
+def chunked_call(fun: ca.Function, chunk: int, inputs: list, n: int, *, accumulate: bool = False,
+                 threads: int = 1) -> list:  # fmt: skip
+    """Evaluate ``fun``, mapped over ``chunk`` samples, on ``n`` samples, one chunk per call.
+
+    Building a mapped Function costs several times more per sample than evaluating it (CasADi
+    sets up every copy), so long batches reuse one map of a fixed size instead of one map per
+    length; the last chunk is padded by repeating its last sample, and the padding's outputs
+    are dropped. The results are the same as those of one map over all ``n`` samples.
+
+    Parameters
+    ----------
+    fun : ``f.map(chunk)`` (samples independent) or ``f.mapaccum(chunk)`` (``accumulate``).
+    chunk : the map's size.
+    inputs : as for :func:`buffer_call`; with ``accumulate``, the first is the initial state (k,).
+    n : the number of samples.
+    accumulate : ``fun`` is a ``mapaccum`` whose first output is the state after each sample:
+        each chunk then starts from the last state of the one before (run in order).
+    threads : chunks evaluated at once on a thread pool (CasADi releases the GIL while it
+        evaluates); 1 runs them here, in order.
+
+    Returns
+    -------
+    One (n, m_j) array per output.
+    """
+    args = [np.ascontiguousarray(x, dtype=float) for x in inputs]
+    first = 1 if accumulate else 0
+    outs = [np.empty((n, fun.size1_out(j))) for j in range(fun.n_out())]
+
+    def one(start: int, state: np.ndarray | None = None) -> None:
+        stop = min(start + chunk, n)
+        m = stop - start
+        ins = [a[start:stop] if m == chunk else np.concatenate([a[start:stop], np.repeat(a[stop - 1 : stop],
+               chunk - m, axis=0)]) for a in args[first:]]  # fmt: skip
+        res = [o[start:stop] if m == chunk else np.empty((chunk, o.shape[1])) for o in outs]
+        buf, trigger = fun.buffer()
+        for i, a in enumerate(([state] if accumulate else []) + ins):
+            buf.set_arg(i, memoryview(a))
+        for j, r in enumerate(res):
+            buf.set_res(j, memoryview(r))
+        trigger()
+        if m < chunk:
+            for o, r in zip(outs, res, strict=True):
+                o[start:stop] = r[:m]
+
+    starts = range(0, n, chunk)
+    if accumulate:
+        state = args[0]
+        for start in starts:
+            one(start, state)
+            state = np.ascontiguousarray(outs[0][min(start + chunk, n) - 1])
+    elif threads > 1 and len(starts) > 1:
+        list(_pool(threads).map(one, starts))
+    else:
+        for start in starts:
+            one(start)
     return outs

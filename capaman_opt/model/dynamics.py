@@ -103,6 +103,10 @@ def inverse_dynamics(
     }
 
 
+SVD_RATIO = 300.0  # s1/s5 beyond which condition_numbers takes the SVD (eigenvalue error eps (s1/s5)^2)
+SVD_COND = 1e5  # condition numbers beyond which it takes the SVD (det error eps cond)
+
+
 def condition_numbers(a_flat: np.ndarray) -> np.ndarray:
     """2-norm condition numbers of a stack of 6x6 matrices.
 
@@ -114,7 +118,23 @@ def condition_numbers(a_flat: np.ndarray) -> np.ndarray:
     -------
     (N,) condition numbers (inf where singular).
     """
-    a = a_flat.reshape(-1, 6, 6).transpose(0, 2, 1)
-    s = np.linalg.svd(a, compute_uv=False)
-    with np.errstate(divide="ignore"):
-        return s[:, 0] / s[:, -1]
+    a = np.asarray(a_flat, dtype=float).reshape(-1, 6, 6).transpose(0, 2, 1)
+    # The five largest singular values from the eigenvalues of A^T A (one symmetric solve, cheaper than
+    # an SVD), the smallest from |det A| / (s1 ... s5): it keeps its accuracy when small (relative error
+    # ~ eps cond, where the eigenvalue alone loses eps cond^2). The rest of the error, ~ eps (s1/s5)^2,
+    # stays below 1e-10 while s1/s5 <= SVD_RATIO; other matrices (and non-finite ones) take the SVD.
+    out = np.full(len(a), np.inf)
+    finite = np.isfinite(a).all(axis=(1, 2))
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        lam = np.linalg.eigvalsh(np.matmul(a[finite].transpose(0, 2, 1), a[finite]))  # ascending
+        s15 = np.sqrt(np.maximum(lam[:, 1:], 0.0))
+        cond = s15[:, -1] * np.prod(s15, axis=1) / np.abs(np.linalg.det(a[finite]))
+        good = (s15[:, -1] <= SVD_RATIO * s15[:, 0]) & (cond <= SVD_COND)
+    idx = np.flatnonzero(finite)
+    out[idx[good]] = cond[good]
+    hard = np.setdiff1d(np.arange(len(a)), idx[good])
+    if hard.size:
+        s = np.linalg.svd(a[hard], compute_uv=False)
+        with np.errstate(divide="ignore"):
+            out[hard] = s[:, 0] / s[:, -1]
+    return out

@@ -16,6 +16,7 @@ evaluated in one call, never sample by sample in Python.
 
 from __future__ import annotations
 
+import hashlib
 import math
 import os
 from collections import OrderedDict
@@ -112,6 +113,7 @@ class IKResult:
 
 
 MAP_CACHE_SIZE = 32  # mapped Functions kept per Model
+COND_CACHE_SIZE = 4  # force-system condition arrays kept (see Model.condition_numbers)
 _THREAD_MIN = 20_000  # samples from which a batch is split over threads (below, thread start-up costs more)
 _THREADS = max(1, min(os.cpu_count() or 1, 8))
 
@@ -201,6 +203,8 @@ class Model:
         # Mapped Functions per (name, sample count): bounded, since every record length is a new count.
         self._map_cache = BoundedCache(MAP_CACHE_SIZE)
         self._numeric: dict[str, ca.Function] = {}
+        # Condition numbers by force system: a time-scale search evaluates the same poses again and again.
+        self._cond_cache = BoundedCache(COND_CACHE_SIZE)
 
     # ------------------------------------------------------------------ mapping
     def numeric(self, name: str) -> ca.Function:
@@ -214,6 +218,8 @@ class Model:
         """The Function ``name`` mapped over n samples, for numeric evaluation (cached).
 
         Long batches run on every core (CasADi's thread map): the samples are independent.
+        (``run`` evaluates batches longer than ``compiled.EVAL_CHUNK`` through one map of that
+        size, chunk by chunk, on a thread pool.)
         """
         fun = self.numeric(name)
         mode = ("thread", _THREADS) if n >= _THREAD_MIN and _THREADS > 1 else ("serial",)
@@ -234,7 +240,12 @@ class Model:
         than the evaluation itself.
         """
         n = np.shape(inputs[0])[0]
-        return compiled_mod.buffer_call(self.mapped(name, n), list(inputs), n)
+        if n <= compiled_mod.EVAL_CHUNK or any(np.ndim(x) != 2 for x in inputs):
+            return compiled_mod.buffer_call(self.mapped(name, n), list(inputs), n)
+        # long batches: one map of a fixed size, chunk by chunk (a map per length costs more than the evaluation)
+        chunk = compiled_mod.EVAL_CHUNK
+        threads = _THREADS if n >= _THREAD_MIN else 1
+        return compiled_mod.chunked_call(self.mapped(name, chunk), chunk, list(inputs), n, threads=threads)
 
     def cache_info(self) -> dict[str, int]:
         """How many mapped Functions (and their bound) and IK Functions this model holds."""
@@ -375,8 +386,9 @@ class Model:
         use = np.zeros((n, 1))
         use[first] = 1.0
         fun = self._ik_function(tuple(idx))
-        acc = self._map_cache.get(("ik_acc", tuple(idx), n), lambda: fun.mapaccum(n))
-        alpha, f, jac = compiled_mod.buffer_call(acc, [seed[0], seed, use, tgt], n)
+        size = min(n, compiled_mod.EVAL_CHUNK)  # long sequences: chunk by chunk, each from the last state
+        acc = self._map_cache.get(("ik_acc", tuple(idx), size), lambda: fun.mapaccum(size))
+        alpha, f, jac = compiled_mod.chunked_call(acc, size, [seed[0], seed, use, tgt], n, accumulate=True)
         with np.errstate(invalid="ignore"):
             residual = np.max(np.abs(f), axis=1)
         residual = np.where(np.isfinite(residual), residual, np.inf)
@@ -424,9 +436,20 @@ class Model:
             H_ddot=_mats(d["H_ddot"]),
             R=_mats(d["R"]),
             margin=margin,
-            cond=condition_numbers(d["A"]),
+            cond=self.condition_numbers(d["A"]),
             extra={"C": d["C"]},
         )
+
+    def condition_numbers(self, a_flat: np.ndarray) -> np.ndarray:
+        """2-norm condition numbers of the 6x6 force systems ``a_flat`` (N, 36), remembered by their content.
+
+        The matrices depend on the pose only, so the steps of a time-scale search (the same
+        crank angles at other rates) ask for the same ones: the condition numbers (a third of an
+        evaluation's cost) are then looked up by a hash of the matrices' bytes. A fresh copy is returned.
+        """
+        a = np.ascontiguousarray(a_flat, dtype=float)
+        key = (a.shape, hashlib.blake2b(a.data, digest_size=16).digest())
+        return self._cond_cache.get(key, lambda: condition_numbers(a)).copy()
 
     def torques(self, alpha: np.ndarray, alpha_dot: np.ndarray, alpha_ddot: np.ndarray) -> np.ndarray:
         """Crank torques (N, 3) in N m for (N, 3) angles, rates, accelerations (SI)."""

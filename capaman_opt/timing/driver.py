@@ -97,7 +97,7 @@ def run(method: Method, progress: Progress | None = None) -> TimingResult:
         if not mt.success or mt.schedule is None:
             return _failed(r, mt)
         r.t_min = mt.schedule.duration
-        too_short = _too_short(r)
+        too_short = _too_short(r, mt)
         if too_short is not None:
             return too_short
         main = mt if r.kind == "min_time" else None
@@ -137,16 +137,26 @@ def _initial(r: _Run) -> Any:
     return start
 
 
-def _too_short(r: _Run) -> TimingResult | None:
-    """The result when the given duration (bound) is below the least feasible one, else None."""
+def _too_short(r: _Run, mt: Solution) -> TimingResult | None:
+    """The result when the given duration (bound) is below the least feasible one, else None.
+
+    There is then no schedule at all (nothing to write, even with ``--force``): the message
+    says so with the least feasible duration and the limits that bind at it (``mt``, the
+    least-time solution; also ``stats["least_time_binding"]``), since those are what a shorter
+    duration would need relaxed.
+    """
     pb, t_min = r.pb, r.t_min
     key, value = ("duration_s", pb.duration) if pb.duration is not None else ("max_duration_s", pb.max_duration)
     if value is None or value >= t_min:
         return None
+    limits = [w for w in binding_words(mt, r.m.binding_families, lambda fam, pts: r.m.place(fam, pts, mt))
+              if not w.startswith("duration")]  # fmt: skip
+    because = f"; at that duration: {'; '.join(limits)}" if limits else ""
+    r.extra["least_time_binding"] = limits
     return TimingResult(
         Status.INFEASIBLE,
         f"infeasible: [timing] {key} = {value:.6g} s is below the least feasible duration {t_min:.6g} s "
-        f"{r.m.too_short_words}",
+        f"{r.m.too_short_words}: there is no schedule within {value:.6g} s{because}",
         r.kind, binding=[f"duration below the least feasible {t_min:.4g} s"], stats=r.extra, initial=r.initial,
         min_duration=t_min,
     )  # fmt: skip

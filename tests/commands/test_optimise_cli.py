@@ -116,6 +116,30 @@ def test_too_short_duration_exits_3_without_a_table(tmp_path: Path, capsys) -> N
         assert not (tmp_path / "o" / "crank_table.csv").exists()
 
 
+def test_force_on_a_budget_below_the_least_feasible_duration_says_why_nothing_is_written(
+    tmp_path: Path, capsys
+) -> None:
+    """A time budget below the least feasible duration leaves no schedule at all: ``--force`` has
+    nothing to write, and the output says so with the least feasible duration and the limit that
+    binds. With a torque limit that hardly binds, the cranks' travel (60 -> 120 -> 60 deg) at the
+    300 deg/s speed limit takes 120 / 300 = 0.4 s at least (the reference): speed is what binds."""
+    text = VERTICAL.format(kind="min_torque_squared", timing="max_duration_s = 0.3").replace(
+        "torque_Nm = 1.5", "torque_Nm = 100"
+    )
+    p = write(tmp_path, text)
+    code = cli.main(["optimise", str(p), "--out", str(tmp_path / "o"), "--force"])
+    cap = capsys.readouterr()
+    assert code == 3
+    m = re.search(r"no crank table written, even with --force: there is no schedule to write: the least feasible "
+                  r"duration is ([0-9.]+) s; at that duration (.*) bind", cap.out)  # fmt: skip
+    assert m, cap.out
+    assert 0.4 <= float(m.group(1)) < 0.4 * 1.05
+    assert all(f"speed of crank {k} (speed_degps)" in m.group(2) for k in K)
+    assert "max_duration_s = 0.3 s is below the least feasible duration" in cap.err
+    assert "there is no schedule within 0.3 s; at that duration: " in cap.err and "speed_degps" in cap.err
+    assert not (tmp_path / "o").exists() or not any((tmp_path / "o").iterdir())
+
+
 def test_not_converged_exits_3_and_force_writes_optimal_false(tmp_path: Path, capsys) -> None:
     p = write(tmp_path, VERTICAL.format(kind="min_time", timing="") + "[solver]\nmax_iter = 3\n")
     assert cli.main(["optimise", str(p), "--out", str(tmp_path / "a")]) == 3
@@ -204,3 +228,41 @@ def test_solver_min_time_refuses_other_values(tmp_path: Path, capsys) -> None:
     assert cli.main(["optimise", str(p), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     assert "'greedy' is not allowed" in err and str(p) in err
+
+
+def _pid_and_sum(*xs: float) -> tuple[int, float]:
+    import os
+
+    return os.getpid(), sum(xs)
+
+
+def _fails() -> None:
+    raise ValueError("no figure today")
+
+
+@pytest.mark.parametrize("fork", ["1", "0"])
+def test_prefork_runs_its_job_in_the_child_and_says_its_error(monkeypatch, fork: str) -> None:
+    """The figures' process: forked before the solve, it returns the job's value (computed in
+    another process unless CAPAMAN_OPT_FORK=0), turns the job's exception into a CapamanError
+    that names the job, and an unused child exits and is reaped on close."""
+    import os
+
+    from capaman_opt.commands.prefork import Prefork
+    from capaman_opt.errors import CapamanError
+
+    monkeypatch.setenv("CAPAMAN_OPT_FORK", fork)
+    with Prefork(("json",)) as w:
+        w.submit(_pid_and_sum, 1.0, 2.5)
+        pid, total = w.result()
+    assert total == 3.5 and (pid != os.getpid()) == (fork == "1")
+    with Prefork(("json",), "drawing the figures") as w:
+        w.submit(_fails)
+        with pytest.raises(CapamanError, match="drawing the figures failed: ValueError: no figure today"):
+            w.result()
+    w = Prefork(("json",))
+    child = w.pid
+    w.close()
+    assert w.pid is None
+    if child is not None:
+        with pytest.raises(ChildProcessError):
+            os.waitpid(child, os.WNOHANG)  # reaped already

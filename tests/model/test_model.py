@@ -297,3 +297,100 @@ def test_ik_unreachable_height_is_named(model: Model) -> None:
 
     with pytest.raises(InputError, match="leg 1 cannot reach height"):
         model.inverse_orientation_height(np.array([[0.30, 0.0, 0.0]]))
+
+
+def test_condition_numbers_are_the_svd_ratio_and_reused_for_the_same_poses(monkeypatch) -> None:
+    """The force system depends on the pose only: a time-scaled replay of the same crank angles
+    (a time-scale search step) reuses the condition numbers; each is sigma_max / sigma_min of
+    the 6x6 system, by an SVD in this test, and a replay at other angles computes them again."""
+    import capaman_opt.model.model as model_mod
+
+    model = Model()
+    rng = np.random.default_rng(3)
+    n = 400
+    alpha = np.radians(75.0 + 20.0 * rng.random((n, 3)))
+    rates = rng.standard_normal((n, 3))
+    calls: list[int] = []
+    orig = model_mod.condition_numbers
+    monkeypatch.setattr(model_mod, "condition_numbers", lambda a: calls.append(len(a)) or orig(a))
+    evs = []
+    for scale in (1.0, 0.5, 0.25):  # the same angles at slower replays: other rates, same poses
+        t = np.arange(n) * 0.01 / scale
+        evs.append(model.evaluate(Trajectory(t, alpha, rates * scale, rates * scale**2)))
+    assert calls == [n]
+    a = model.run("id", alpha, rates, rates)[list(model_mod._ID_OUT).index("A")]
+    s = np.linalg.svd(a.reshape(-1, 6, 6), compute_uv=False)  # row/column order does not change the ratio
+    for ev in evs:
+        np.testing.assert_allclose(ev.cond, s[:, 0] / s[:, -1], rtol=1e-12)
+    evs[0].cond[:] = 0.0  # a caller's edit must not reach the next evaluation
+    again = model.evaluate(Trajectory(np.arange(n) * 0.01, alpha, rates, rates))
+    np.testing.assert_allclose(again.cond, s[:, 0] / s[:, -1], rtol=1e-12)
+    model.evaluate(Trajectory(np.arange(n) * 0.01, alpha + 0.01, rates, rates))
+    assert calls == [n, n]
+
+
+def test_condition_numbers_match_the_svd_on_easy_near_singular_and_singular_systems() -> None:
+    """sigma_max / sigma_min of 6x6 stacks against NumPy's SVD (the reference) to 1e-9 relative:
+    random systems, the machine's own over its crank range, systems built with one or two small
+    singular values (down to 1e-7 of the largest), a singular one and a non-finite one."""
+    from capaman_opt.model.dynamics import condition_numbers
+    from capaman_opt.model.model import _ID_OUT
+
+    rng = np.random.default_rng(11)
+    model = Model()
+    alpha = np.radians(45.0 + 90.0 * rng.random((300, 3)))
+    own = model.run("id", alpha, np.zeros((300, 3)), np.zeros((300, 3)))[list(_ID_OUT).index("A")]
+    mats = [rng.standard_normal((200, 6, 6)), own.reshape(-1, 6, 6).transpose(0, 2, 1)]
+    for tail in ([1e-3], [1e-5], [1e-7], [1e-2, 1e-4], [1e-4, 1e-6], [0.0]):
+        u, _, vt = np.linalg.svd(rng.standard_normal((50, 6, 6)))
+        s = np.tile(np.r_[np.linspace(3.0, 1.0, 6 - len(tail)), tail], (50, 1))
+        mats.append(np.einsum("nij,nj,njk->nik", u, s, vt))
+    a = np.concatenate(mats)
+    flat = a.transpose(0, 2, 1).reshape(-1, 36)  # column-major, as CasADi's vec
+    got = condition_numbers(flat)
+    sv = np.linalg.svd(a, compute_uv=False)
+    with np.errstate(divide="ignore"):
+        ref = sv[:, 0] / sv[:, -1]
+    big = ref > 1e15  # singular: the SVD's own last value is rounding noise
+    np.testing.assert_allclose(got[~big], ref[~big], rtol=1e-9)
+    assert np.all(got[big] > 1e15)
+    bad = flat[:2].copy()
+    bad[1, 4] = np.nan
+    with pytest.raises(np.linalg.LinAlgError):
+        np.linalg.svd(bad[1].reshape(6, 6))
+    with pytest.raises(np.linalg.LinAlgError):  # as the SVD did: a non-finite system is not given a number
+        condition_numbers(bad)
+
+
+def test_long_batches_in_chunks_give_what_one_map_over_all_samples_gives() -> None:
+    """Long batches go through one mapped Function of a fixed size, chunk by chunk (a map per
+    length cost more to build than the evaluation): the inverse dynamics (chunks on threads) and
+    the warm-started IK (each chunk from the last state of the one before) must equal, bit for
+    bit, one map (one mapaccum) over all the samples, built here as the reference."""
+    from capaman_opt.model import compiled
+    from capaman_opt.model.model import _THREAD_MIN
+
+    model = Model()
+    rng = np.random.default_rng(5)
+    n = _THREAD_MIN + 3 * compiled.EVAL_CHUNK + 17  # threads, several chunks and a padded last one
+    alpha = np.radians(60.0 + 30.0 * rng.random((n, 3)))
+    rates, accels = rng.standard_normal((n, 3)), 10.0 * rng.standard_normal((n, 3))
+    got = model.run("id", alpha, rates, accels)
+    ref = compiled.buffer_call(model.numeric("id").map(n, "serial"), [alpha, rates, accels], n)
+    for g, r in zip(got, ref, strict=True):
+        assert np.array_equal(g, r)
+    built = model.cache_info()["mapped"]
+    for k in (1, 2, 3):  # other lengths (a search step each): no new map to build
+        model.run("id", alpha[: n - k], rates[: n - k], accels[: n - k])
+    assert model.cache_info()["mapped"] == built
+    m = 2 * compiled.EVAL_CHUNK + 5
+    t = np.linspace(0.0, 1.0, m)[:, None]
+    target = np.hstack([0.01 * np.sin(7 * t), 0.01 * np.cos(5 * t), 0.19 + 0.003 * t])
+    ik = model.inverse(target, alpha0=np.radians([65.0, 65.0, 65.0]))
+    seed = np.zeros((m, 3))
+    seed[0] = np.radians(65.0)
+    use = np.zeros((m, 1))
+    use[0] = 1.0
+    one = model._ik_function((0, 1, 2)).mapaccum(m)
+    alpha_ref = compiled.buffer_call(one, [seed[0], seed, use, target], m)[0]
+    assert np.array_equal(ik.alpha, alpha_ref) and bool(np.all(ik.converged))

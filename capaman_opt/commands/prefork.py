@@ -1,0 +1,127 @@
+"""A process forked early that loads heavy libraries while this one computes, then runs one job.
+
+The figures of a verb need matplotlib (a third of a second to import, more on a busy
+machine) and only the result: ``Prefork(("matplotlib.figure", ...))`` forks at once, the child
+imports those modules while the parent solves, ``submit(fn, *args)`` hands it the job (pickled
+through a pipe; ``fn`` a module-level function), and ``result()`` returns what ``fn`` returned
+(pickled back) or raises ``CapamanError`` with the child's error. ``close()`` lets an unused
+child go (it exits on an empty pipe) and reaps it; use ``with``.
+
+Without ``fork``, or with ``CAPAMAN_OPT_FORK=0``, nothing is forked: ``result()`` runs the job
+in this process.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+import pickle
+import sys
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from capaman_opt.errors import CapamanError
+
+
+def fork_enabled() -> bool:
+    """True where ``os.fork`` exists and ``CAPAMAN_OPT_FORK`` is not 0/false/off/no."""
+    return hasattr(os, "fork") and os.environ.get("CAPAMAN_OPT_FORK", "1").strip().lower() not in (
+        "0", "false", "off", "no",
+    )  # fmt: skip
+
+
+class Prefork:
+    """One job run by a child forked at construction, which imports ``modules`` first.
+
+    Parameters
+    ----------
+    modules : modules the child imports while it waits for the job.
+    what : the job in words, for the error (e.g. "drawing the figures").
+    """
+
+    def __init__(self, modules: Sequence[str], what: str = "drawing the figures") -> None:
+        self.what = what
+        self.pid: int | None = None
+        self._job: tuple[Callable[..., Any], tuple] | None = None
+        self._w_in = self._r_out = -1
+        if not fork_enabled():
+            return
+        sys.stdout.flush()
+        sys.stderr.flush()
+        r_in, w_in = os.pipe()
+        r_out, w_out = os.pipe()
+        pid = os.fork()
+        if pid == 0:  # the child: never returns into the caller
+            os.close(w_in)
+            os.close(r_out)
+            _serve(tuple(modules), r_in, w_out)
+        os.close(r_in)
+        os.close(w_out)
+        self.pid, self._w_in, self._r_out = pid, w_in, r_out
+
+    def __enter__(self) -> Prefork:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def submit(self, fn: Callable[..., Any], *args: Any) -> None:
+        """Hand the job ``fn(*args)`` over (once); ``result`` waits for it."""
+        self._job = (fn, args)
+        if self.pid is not None:
+            with os.fdopen(self._w_in, "wb") as fh:
+                self._w_in = -1
+                fh.write(pickle.dumps(self._job, protocol=pickle.HIGHEST_PROTOCOL))
+
+    def result(self) -> Any:
+        """What the job returned; raises ``CapamanError`` if it raised (or the child died)."""
+        if self._job is None:
+            raise RuntimeError("Prefork.result before submit")
+        if self.pid is None:
+            fn, args = self._job
+            try:
+                return fn(*args)
+            except Exception as e:  # the same words as from a child
+                raise CapamanError(f"{self.what} failed: {type(e).__name__}: {e}") from e
+        got = self._join()
+        ok, value = got if got is not None else (False, "the process was killed")
+        if not ok:
+            raise CapamanError(f"{self.what} failed: {value}")
+        return value
+
+    def _join(self) -> tuple[bool, Any] | None:
+        with os.fdopen(self._r_out, "rb") as fh:
+            self._r_out = -1
+            data = fh.read()
+        os.waitpid(self.pid, 0)
+        self.pid = None
+        return pickle.loads(data) if data else None
+
+    def close(self) -> None:
+        """Let the child go if its result was not taken (it exits on an empty pipe), and reap it."""
+        if self.pid is None:
+            return
+        if self._w_in >= 0:
+            os.close(self._w_in)
+            self._w_in = -1
+        self._join()
+
+
+def _serve(modules: tuple[str, ...], r_in: int, w_out: int) -> None:
+    """The child: import, wait for the job, run it, send its outcome back, exit."""
+    code, out = 0, b""
+    try:
+        for name in modules:
+            importlib.import_module(name)
+        with os.fdopen(r_in, "rb") as fh:
+            data = fh.read()
+        if data:  # empty: the parent has nothing for us
+            fn, args = pickle.loads(data)
+            out = pickle.dumps((True, fn(*args)), protocol=pickle.HIGHEST_PROTOCOL)
+    except BaseException as e:  # noqa: BLE001 - whatever it is, the parent says it
+        out, code = pickle.dumps((False, f"{type(e).__name__}: {e}")), 1
+    try:
+        with os.fdopen(w_out, "wb") as fh:
+            fh.write(out)
+    finally:
+        os._exit(code)
