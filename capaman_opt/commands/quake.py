@@ -39,6 +39,7 @@ from typing import TYPE_CHECKING, Any
 from capaman_opt.errors import CapamanError
 
 from . import out_dir, quake_survey
+from .prefork import Prefork
 from .progress import ProgressLine, ipopt_text
 
 if TYPE_CHECKING:  # the cores are imported by the verbs that run them (``--help`` stays light)
@@ -176,39 +177,22 @@ def _check_text(info: dict) -> tuple[str, str, bool]:
 def run_check(args: argparse.Namespace) -> int:
     """``quake check``: parse -> check (+ scale searches) -> write; returns the exit code.
 
-    The figures are drawn (and the crank table written) by a forked process while this one
-    searches the scales, since they need only the verdict and the table; the figures are
-    saved, then report.json, once both are done.
+    A process forked at once loads matplotlib while this one reads, processes and checks the
+    record; it draws the figures from the verdict while this one searches the length scale.
+    The time-scale search runs in a third process, which then writes the crank table (it
+    ends first). The figures are saved, then report.json, once all are done.
     """
     from capaman_opt.io import export
     from capaman_opt.quake import runs
 
-    job = _job(args)
-    t_start = time.perf_counter()
-    d = out_dir(args.out, job.name)
-    line = ProgressLine(sys.stderr)
-    joins: list[Callable[[], Any]] = []
-
-    def show(info: dict) -> None:
-        phase, text, final = _check_text(info)
-        line.show(phase, text, final=final)
-
-    def checked(run: runs.CheckRun) -> None:
-        title = f"{job.name}: L = {job.similitude.resolved_length_scale():.4g}, T = {run.target.time_scale:.4g}"
-        joins.append(in_child(lambda: _check_files(d, run, title)))
-
-    try:
-        run = runs.run_check(job, progress=show, checked=checked, aside=lambda work: in_child(work, "a scale search"))
-    except BaseException:
-        for join in joins:  # reap the writer; the first error is the one to tell
-            with contextlib.suppress(CapamanError):
-                join()
-        raise
-    finally:
-        line.close()
-    written = _save(d, joins[0]())
+    with Prefork(CHECK_FIGURE_MODULES) as figures:  # matplotlib loads there while the IK runs here
+        job = _job(args)
+        t_start = time.perf_counter()
+        d = out_dir(args.out, job.name)
+        run, images = _check_run(job, d, figures)
     report = run.report
     report["elapsed_s"] = time.perf_counter() - t_start
+    written = _save(d, images)
     if report["feasible"] and run.table is not None:
         report["crank_table"] = runs.table_report(run.table, job.export_rate_hz)
         written.append("crank_table.csv")
@@ -221,30 +205,80 @@ def run_check(args: argparse.Namespace) -> int:
     return 0 if report["feasible"] else 3
 
 
+def _check_run(job: runs.QuakeJob, d: Path, figures: Prefork) -> tuple[runs.CheckRun, dict[str, bytes]]:
+    """The check with its searches; the figures drawn by ``figures`` and the table written by the
+    time-scale search's process (by this one without searches). Returns the run and the images."""
+    from capaman_opt.quake import runs
+
+    line = ProgressLine(sys.stderr)
+    tables: list[Callable[[], None]] = []
+    joins: list[Callable[[], Any]] = []
+
+    def show(info: dict) -> None:
+        phase, text, final = _check_text(info)
+        line.show(phase, text, final=final)
+
+    def checked(run: runs.CheckRun) -> None:
+        title = f"{job.name}: L = {job.similitude.resolved_length_scale():.4g}, T = {run.target.time_scale:.4g}"
+        figures.submit(_check_figures, run.target, run.check, run.report, title)
+        joins.append(figures.result)
+        tables.append(lambda: _check_table(d, run))
+
+    def aside(work: Callable[[], Any]) -> Callable[[], Any]:
+        write = tables.pop() if tables else None  # taken here: that process writes it, this one not
+
+        def then_table() -> Any:  # the time-scale search ends first: its process writes the table too
+            out = work()
+            if write is not None:
+                write()
+            return out
+
+        return in_child(then_table, "a scale search or the crank table")
+
+    try:
+        run = runs.run_check(job, progress=show, checked=checked, aside=aside)
+    except BaseException:
+        for join in joins:  # reap the drawer; the first error is the one to tell
+            with contextlib.suppress(CapamanError):
+                join()
+        raise
+    finally:
+        line.close()
+    for write in tables:  # not taken by a search process (no searches): written here
+        write()
+    return run, joins[0]()
+
+
+# what the figures' process loads while it waits (the check's types included, so unpickling them is quick)
+CHECK_FIGURE_MODULES = ("matplotlib.figure", "matplotlib.backends.backend_agg", "capaman_opt.plots.quake",
+                        "capaman_opt.plots.peer", "capaman_opt.quake.feasibility")  # fmt: skip
 FIT_FIGURES = ("tracking.png", "torque_speed.png", "spectra.png", "parasitic_rotation.png", "peer_displacement.png")
 
 
-def _check_files(d: Path, run: runs.CheckRun, title: str) -> dict[str, bytes]:
-    """The check's figures as PNG bytes, drawn first; then its crank table written when feasible
-    (else a stale one removed)."""
-    from capaman_opt.io import export
+def _check_figures(target: Any, qc: Any, report: dict, title: str) -> dict[str, bytes]:
+    """The check's figures as PNG bytes (run by the figures' process: only what they need is sent)."""
     from capaman_opt.plots import peer as peer_plots
     from capaman_opt.plots import quake as quake_plots
 
-    qc, target = run.check, run.target
     images = _draw({
         "tracking.png": lambda: quake_plots.tracking(target, qc.evaluation, qc.valid, qc.violations, title),
         "torque_speed.png": lambda: quake_plots.torque_speed(qc, title),
         "parasitic_rotation.png": lambda: quake_plots.rotation(qc, title),
-        **peer_plots.figures(target, peer_plots.read(run.report), title),
+        **peer_plots.figures(target, peer_plots.read(report), title),
     })  # fmt: skip
+    return images
+
+
+def _check_table(d: Path, run: runs.CheckRun) -> None:
+    """The check's crank table written when feasible (else a stale one removed)."""
+    from capaman_opt.io import export
+
     if run.report["feasible"] and run.table is not None:
         cols = export.trajectory_columns(run.table.evaluation)
         cols["t_record_s"] = run.table.target.t_record
         export.write_csv(d / "crank_table.csv", cols, blank_nan=("t_record_s",))
     else:
         (d / "crank_table.csv").unlink(missing_ok=True)  # a stale table must not look like this run's
-    return images
 
 
 def _fmt(v: Any, unit: str = "") -> str:

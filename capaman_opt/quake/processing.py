@@ -33,9 +33,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy import signal
-from scipy.integrate import cumulative_trapezoid
-from scipy.interpolate import CubicSpline
 
 from capaman_opt.errors import InputError, suggest
 from capaman_opt.quake.series import FloatArray, as_series, check_dt, is_int, is_real, nyquist
@@ -68,7 +65,6 @@ class SettingError(InputError):
 
 def _bad(key: str, message: str) -> SettingError:
     return SettingError(message, table="processing", key=key)
-
 
 
 @dataclass(frozen=True)
@@ -192,9 +188,7 @@ class ProcessingSettings:
             _check_corners(self.bandpass_hz, dt, lambda m: _bad("bandpass_hz", m))
 
 
-def _check_corners(
-    corners: Any, dt: float | None, error: Callable[[str], InputError]
-) -> tuple[float | None, ...]:
+def _check_corners(corners: Any, dt: float | None, error: Callable[[str], InputError]) -> tuple[float | None, ...]:
     """Validate ``(low, high)`` corners in Hz; return them as floats/None (``error(message)``: the error to raise)."""
     if not isinstance(corners, tuple | list) or len(corners) != 2:
         raise error(f"must be [low, high] in Hz (either may be null) or null (off), got {corners!r}")
@@ -219,8 +213,7 @@ def _check_corners(
         for label, c in (("high", high), ("low", low)):
             if c is not None and c >= nyq:
                 raise error(
-                    f"{label} corner {c:g} Hz must be below the record's Nyquist "
-                    f"frequency {nyq:g} Hz (dt = {dt:g} s)"
+                    f"{label} corner {c:g} Hz must be below the record's Nyquist frequency {nyq:g} Hz (dt = {dt:g} s)"
                 )
     return low, high
 
@@ -300,6 +293,8 @@ def cosine_taper(a: ArrayLike, fraction: float) -> FloatArray:
         raise InputError(f"fraction: must be a number 0..0.5, got {fraction!r}")
     if fraction == 0:
         return x
+    from scipy import signal  # here, not at import: scipy.signal costs 0.5-0.8 s to import
+
     return x * signal.windows.tukey(x.size, 2.0 * fraction)
 
 
@@ -361,6 +356,8 @@ def bandpass(
     ndarray, shape (n,)
         Filtered history.
     """
+    from scipy import signal  # here, not at import (see taper)
+
     x = as_series(a, "a")
     dt = check_dt(dt)
     low, high = _check_corners((low_hz, high_hz), dt, lambda m: InputError(m, key="bandpass"))
@@ -413,6 +410,8 @@ def integrate(a: ArrayLike, dt: float, v0: float = 0.0, d0: float = 0.0) -> tupl
     for name, val in (("v0", v0), ("d0", d0)):
         if not is_real(val) or not math.isfinite(val):
             raise InputError(f"{name}: must be a finite number, got {val!r}")
+    from scipy.integrate import cumulative_trapezoid
+
     vel = v0 + cumulative_trapezoid(x, dx=dt, initial=0.0)
     disp = d0 + cumulative_trapezoid(vel, dx=dt, initial=0.0)
     return vel, disp
@@ -573,6 +572,8 @@ def resample(
     x_new : ndarray, shape (m,)
         Resampled values.
     """
+    from scipy import signal  # here, not at import (see taper)
+
     tt = as_series(t, "t")
     xx = as_series(x, "x")
     if tt.size != xx.size:
@@ -613,6 +614,8 @@ def resample(
     if rate_hz < 1.0 / dt_in:
         # Anti-alias: keep only what the new rate can carry before interpolating.
         y = bandpass(y, dt_in, None, 0.4 * rate_hz, order=8, pad_s=0.0)
+    from scipy.interpolate import CubicSpline
+
     return t_new, CubicSpline(tt, y)(t_new)
 
 
@@ -716,4 +719,3 @@ def scale(ground: Ground, sim: Similitude) -> Ground:
         dt=ground.dt * f["time"],
         settings=settings,
     )
-

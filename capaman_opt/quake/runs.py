@@ -154,7 +154,7 @@ def run_check(
     run = CheckRun(report, target, qc, table)
     if checked is not None:
         checked(run)
-    report.update(_searches(job, motion, home, IKBase.of(qc), progress, aside))
+    report.update(_searches(job, motion, home, IKBase.of(qc), progress, aside, feasible=qc.feasible))
     return run
 
 
@@ -165,9 +165,11 @@ def _searches(
     base: IKBase | None = None,
     progress: Progress | None = None,
     aside: Aside | None = None,
+    feasible: bool = False,
 ) -> dict:
     """Both scale searches; ``base`` the check's converged IK (the time-scale steps start from it);
-    ``aside`` (see ``run_check``) runs the time-scale search meanwhile."""
+    ``aside`` (see ``run_check``) runs the time-scale search meanwhile; ``feasible``: the run's own
+    scales passed, so each search starts there."""
     out: dict = {}
     if not job.search:
         for k in ("max_length_scale", "min_time_scale"):
@@ -176,12 +178,17 @@ def _searches(
         return out
     kw = {"rate_hz": job.rate_hz, "ramp": job.ramp, "tol": job.tol, "ik_cond_max": job.ik_cond_max}
     L = job.similitude.resolved_length_scale()
+    T = job.similitude.factors()["time"]
+    # the run's own L holds with the job's time rule only (e.g. not under an amplitude scale)
+    L0 = L if feasible and (job.time_rule is None or abs(job.time_rule - T) <= 1e-12 * T) else None
 
     def time_search(report: Progress | None) -> ScaleSearch:
-        return min_time_scale(motion, job.model, job.limits, home, length_scale=L, reuse=base, progress=report, **kw)
+        return min_time_scale(motion, job.model, job.limits, home, length_scale=L, reuse=base, progress=report,
+                              start=T if feasible else None, **kw)  # fmt: skip
 
     join = aside(lambda: time_search(None)) if aside is not None else None
-    ml = max_length_scale(motion, job.model, job.limits, home, time_scale=job.time_rule, progress=progress, **kw)
+    ml = max_length_scale(motion, job.model, job.limits, home, time_scale=job.time_rule, progress=progress,
+                          start=L0, **kw)  # fmt: skip
     mt = join() if join is not None else time_search(progress)
     if join is not None and progress is not None:
         progress({"phase": mt.name, "final": True, "value": mt.value, "trials": len(mt.trials)})

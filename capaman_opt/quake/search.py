@@ -215,9 +215,12 @@ def _search(
     none_feasible: Callable[[float, str | None, list[dict]], str],
     phi: Callable[[float], float] = lambda s: s,
     progress: Progress | None = None,
+    start: float | None = None,
 ) -> ScaleSearch:
     """Walk ``grid`` (easiest scale first) to the first infeasible scale, then shrink the bracket.
 
+    ``start``: a scale expected feasible (the run's own, when its check passed): tried first, and
+    when feasible the walk goes on from there (the grid's easier scales are not tried).
     ``none_feasible(scale, worst, trials)`` gives the reason when the first scale already fails.
     ``progress`` hears of every step: ``{"phase": name, "trial", "scale", "feasible", "bracket"}``
     (the (feasible, infeasible) bracket, low end first, once there is one).
@@ -229,6 +232,14 @@ def _search(
             progress({"phase": name, "trial": len(trials), "scale": tr.scale, "feasible": tr.ok, "bracket": bracket})
 
     last_good: _Trial | None = None
+    if start is not None:
+        tr = feas(float(start))
+        trials.append(tr.to_dict())
+        told(tr, None)
+        if tr.ok:
+            last_good = tr
+            harder = grid[-1] > grid[0]  # the grid runs from the easiest scale to the hardest
+            grid = np.array([g for g in grid if (g > start if harder else g < start)])
     for x in grid:
         tr = feas(float(x))
         trials.append(tr.to_dict())
@@ -242,8 +253,9 @@ def _search(
         good, bad, binding = _bisect(feas, last_good, tr, tol, trials, phi, told)
         return _told_end(progress, ScaleSearch(name, good, None, rule, tol, bad, binding or tr.worst, trials))
     word = "length scale tried, up to" if name == "length_scale" else "time scale tried, down to"
-    why = f"feasible at every {word} {grid[-1]:g}"
-    return _told_end(progress, ScaleSearch(name, float(grid[-1]), why, rule, tol, None, None, trials))
+    last = last_good.scale if last_good is not None else float(grid[-1])
+    why = f"feasible at every {word} {last:g}"
+    return _told_end(progress, ScaleSearch(name, last, why, rule, tol, None, None, trials))
 
 
 def _told_end(progress: Progress | None, s: ScaleSearch) -> ScaleSearch:
@@ -267,6 +279,7 @@ def max_length_scale(
     ik_cond_max: float = IK_COND_MAX,
     reuse: IKBase | None = None,
     progress: Progress | None = None,
+    start: float | None = None,
 ) -> ScaleSearch:
     """The largest length scale at which the record is feasible.
 
@@ -277,7 +290,8 @@ def max_length_scale(
     assumed monotone in L (larger motions are harder). Each step reuses the processed
     record, the home pose and every compiled Function; ``reuse`` is a converged IK to
     start from where a step's positions are the same (see ``feasibility.check``);
-    ``progress`` hears of every step (see ``_search``).
+    ``progress`` hears of every step (see ``_search``); ``start``: a length scale expected
+    feasible (the run's own), where the walk up begins.
 
     Returns
     -------
@@ -313,7 +327,7 @@ def max_length_scale(
     lo, hi = scale_range
     grid = lo * 10.0 ** np.arange(0, int(round(math.log10(hi / lo))) + 1)
     feas = feasibility(lambda L: Similitude(length_scale=L, time_scale=time_scale))
-    return _search("length_scale", feas, grid, rule, tol, none_feasible, progress=progress)
+    return _search("length_scale", feas, grid, rule, tol, none_feasible, progress=progress, start=start)
 
 
 def min_time_scale(
@@ -330,6 +344,7 @@ def min_time_scale(
     ik_cond_max: float = IK_COND_MAX,
     reuse: IKBase | None = None,
     progress: Progress | None = None,
+    start: float | None = None,
 ) -> ScaleSearch:
     """The smallest (fastest) time scale at which the record stays feasible at length scale L.
 
@@ -339,7 +354,8 @@ def min_time_scale(
     accelerations as 1/T^2, displacements do not change: on the record's own samples
     (``rate_hz`` None) every step has the same platform positions, so the IK is solved
     once (or taken from ``reuse``) and each step costs the rates, the inverse dynamics
-    and the limits.
+    and the limits. ``start``: a time scale expected feasible (the run's own), where the walk
+    down begins.
 
     Returns
     -------
@@ -361,4 +377,6 @@ def min_time_scale(
     feas = _Feasibility(motion, model, limits, home, sim_of, _Options(rate_hz, ramp, ik_cond_max, reuse))
     lo, hi = scale_range
     grid = hi / 10.0 ** np.arange(0, int(round(math.log10(hi / lo))) + 1)
-    return _search("time_scale", feas, grid, rule, tol, none_feasible, phi=lambda T: 1.0 / T**2, progress=progress)
+    return _search(
+        "time_scale", feas, grid, rule, tol, none_feasible, phi=lambda T: 1.0 / T**2, progress=progress, start=start
+    )

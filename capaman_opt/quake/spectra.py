@@ -10,7 +10,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy import signal
 
 from capaman_opt.errors import InputError
 from capaman_opt.quake.series import FloatArray, as_series, check_dt, is_real, pearson, rms
@@ -48,6 +47,8 @@ def response_spectrum(accel: ArrayLike, dt: float, periods: ArrayLike, damping: 
     ndarray, shape (p,)
         Sa in m/s^2.
     """
+    from scipy import signal  # here, not at import: scipy.signal costs 0.5-0.8 s to import
+
     a = as_series(accel, "accel")
     dt = check_dt(dt)
     z = _check_damping(damping)

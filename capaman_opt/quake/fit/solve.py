@@ -13,7 +13,6 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 
 from capaman_opt.errors import InputError
 from capaman_opt.limits import Limits, describe_violation
@@ -319,7 +318,6 @@ def check_target(target: PlatformTarget, model: Model, st: FitSettings) -> int:
     return n
 
 
-
 def scale_of(x: np.ndarray, bound: float | None, floor: float) -> float:
     s = float(np.max(np.abs(x))) if np.all(np.isfinite(x)) else floor
     if bound is not None:
@@ -351,6 +349,8 @@ def ik_reference(
     alpha = np.clip(alpha, lo, hi)
     tn = h * np.arange(alpha.shape[0])
     if alpha.shape[0] >= 4:
+        from scipy.interpolate import CubicSpline  # here, not at import (scipy is slow to import)
+
         sp = CubicSpline(tn, alpha, axis=0)
         ad, add = sp(tn, 1), sp(tn, 2)
         jerk = 6.0 * sp.c[0]  # the spline's constant third derivative on each interval
@@ -363,4 +363,3 @@ def ik_reference(
     if limits.jerk is not None:
         jerk = np.clip(jerk, -limits.jerk, limits.jerk)
     return {"alpha": alpha, "alpha_dot": ad, "alpha_ddot": add, "jerk": jerk}
-
