@@ -153,6 +153,24 @@ def test_time_scale_steps_do_not_solve_the_ik_again(model: Model, elcentro, monk
     assert [t["feasible"] for t in fast.trials] == [t["feasible"] for t in plain.trials]
 
 
+def test_searches_started_at_the_run_s_scale_agree_with_the_full_walk(model: Model, elcentro) -> None:
+    """Starting at a feasible scale skips the easy end of the grid, never the answer: the same bracket
+    to the search's tolerance, in fewer steps, from both ends (length up, time down)."""
+    motion, h = elcentro
+    lim, tol = q.DEFAULT_LIMITS, 1e-3
+    full = q.max_length_scale(motion, model, lim, h, tol=tol)
+    fast = q.max_length_scale(motion, model, lim, h, tol=tol, start=0.25)
+    assert fast.trials[0]["scale"] == 0.25 and fast.trials[0]["feasible"]
+    assert len(fast.trials) < len(full.trials)
+    for s in (full, fast):  # each brackets the largest feasible L to tol: the two brackets overlap
+        assert s.infeasible_at / s.value <= 1 + tol * (1 + 1e-9)
+    assert fast.value < full.infeasible_at and full.value < fast.infeasible_at
+    full_t = q.min_time_scale(motion, model, lim, h, length_scale=0.25, tol=tol)
+    fast_t = q.min_time_scale(motion, model, lim, h, length_scale=0.25, tol=tol, start=0.5)
+    assert len(fast_t.trials) < len(full_t.trials)
+    assert fast_t.value > full_t.infeasible_at and full_t.value > fast_t.infeasible_at
+
+
 def test_a_check_chooses_the_home_once(model: Model, monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
     from testdata import RECORDS
 
