@@ -7,10 +7,16 @@ shared folder, provenance in its README): a plain clone runs every test.
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
 from testdata import RECORDS
+
+# Every test processes its records itself: a processed record cached on disk by an earlier
+# test (or run) must not stand in for the code under test. tests/io/test_processed.py turns
+# the cache on in a private folder to test it.
+os.environ["CAPAMAN_OPT_PROCESSED_CACHE"] = "0"
 
 
 @pytest.fixture

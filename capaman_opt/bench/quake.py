@@ -12,8 +12,10 @@ cache) or the issue's target, and the ratio. The records are the package's own (
 - **a time-scale search step**: with the record's IK reused against solving it again;
 - **quake check end to end** (a fresh ``capaman-opt`` process, both scale searches): the
   41 s record at its own rate (target 2 s) and a 90 s record at 0.005 s (180 and 270
-  components back to back, resampled to 200 Hz; targets 5 s, 500 MB), each against the same
-  command on the VM path in one process (``CAPAMAN_OPT_JIT=0 CAPAMAN_OPT_FORK=0``);
+  components back to back, resampled to 200 Hz; targets 5 s, 500 MB), the first check of a
+  record (``CAPAMAN_OPT_PROCESSED_CACHE=0``) and again (its processed record read from the
+  cache), against the same command on the VM path in one process (``CAPAMAN_OPT_JIT=0
+  CAPAMAN_OPT_FORK=0``);
 - **quake fit end to end**: the shipped 10 s window (target 5 s) with the compiled problems in
   the cache against a cold cache (everything compiled first); with ``quick`` off, the whole
   90 s record (target 2 min).
@@ -73,6 +75,7 @@ def _cli(args: list[str], env: dict | None = None, repeat: int = 1) -> tuple[flo
 
 
 VM = {"CAPAMAN_OPT_JIT": "0", "CAPAMAN_OPT_FORK": "0"}
+FRESH = {"CAPAMAN_OPT_PROCESSED_CACHE": "0"}  # the record processed again: its first check on this machine
 
 
 # ---------------------------------------------------------------------- in-process figures
@@ -215,11 +218,13 @@ def run_check_e2e(print_line: Callable[[str], None], quick: bool) -> None:
                 window, "--out", f"{tmp}/c"]  # fmt: skip
         _cli(args)  # libraries compiled and loaded once, as on a machine that has run a check before
         t, mb, code = _cli(args, repeat=2 if quick else 3)
-        t_vm = _cli(args, VM)[0] if not quick else math.nan
-        vm = "" if quick else f"; the VM path in one process {t_vm:.2f} s ({t_vm / t:.1f}x)"
+        t_new = _cli(args, FRESH, repeat=1 if quick else 3)[0]
+        t_vm = _cli(args, {**VM, **FRESH})[0] if not quick else math.nan
+        vm = "" if quick else f"; the VM path in one process {t_vm:.2f} s ({t_vm / t_new:.1f}x the first check)"
         print_line(
             f"quake check end to end: El Centro 180, {window.split(',')[1]} s at its own rate (100 Hz), both scale "
-            f"searches: {t:.2f} s, {mb:.0f} MB (target 2 s){vm}; exit {code}"
+            f"searches: {t_new:.2f} s the first check of the record, {t:.2f} s again (processed record cached), "
+            f"{mb:.0f} MB (target 2 s){vm}; exit {code}"
         )
         if quick:
             return
@@ -227,10 +232,12 @@ def run_check_e2e(print_line: Callable[[str], None], quick: bool) -> None:
         args = ["quake", "check", str(long), "--axes", "x", "--length-scale", str(LENGTH_SCALE), "--out", f"{tmp}/l"]
         _cli(args)
         t, mb, code = _cli(args, repeat=2)
-        t_vm, mb_vm, _ = _cli(args, VM)
+        t_new, mb_new, _ = _cli(args, FRESH, repeat=2)
+        t_vm, mb_vm, _ = _cli(args, {**VM, **FRESH})
         print_line(
-            f"quake check end to end: {what}, 90 s at 0.005 s (18001 samples), both scale searches: {t:.2f} s, "
-            f"{mb:.0f} MB (targets 5 s, 500 MB); the VM path in one process {t_vm:.1f} s ({t_vm / t:.1f}x); exit {code}"
+            f"quake check end to end: {what}, 90 s at 0.005 s (18001 samples), both scale searches: {t_new:.2f} s, "
+            f"{mb_new:.0f} MB the first check of the record, {t:.2f} s again (targets 5 s, 500 MB); the VM path in "
+            f"one process {t_vm:.1f} s ({t_vm / t_new:.1f}x the first check); exit {code}"
         )
 
 

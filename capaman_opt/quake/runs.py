@@ -46,6 +46,7 @@ class QuakeJob:
     home : (3,) home crank angles (rad), or None to choose it.
     rate_hz, window, ramp, ik_cond_max : see ``to_platform``, ``prepare``, ``check``.
     allow_singular_home : accept a home at or beyond the alpha = 90 deg singularity (``home_from_alpha``).
+    processed : ``ground.prepare`` or a cached twin of it (the io layer's ``io.processed.prepare``).
     search, tol : run the scale searches, their relative tolerance.
     model, limits, limits_source : the model, the limits and where they come from.
     export_rate_hz : rate of the exported crank table (Hz).
@@ -75,10 +76,11 @@ class QuakeJob:
     fit: quake_fit.FitSettings | None = None
     peer: dict = field(default_factory=dict)
     allow_singular_home: bool = False
+    processed: Callable[..., RecordMotion] | None = None
 
     def prepare(self) -> tuple[RecordMotion, HomeChoice, PlatformTarget]:
         """Processed record, home pose and platform target on the solve grid."""
-        motion = prepare(self.records, self.axes, self.processing, self.window)
+        motion = (self.processed or prepare)(self.records, self.axes, self.processing, self.window)
         home = self.home_of(motion)
         return motion, home, self.target(motion, home, self.rate_hz)
 

@@ -146,7 +146,8 @@ def read_job(spec: RunSpec, rset: RecordSet, setup: WorkerSetup | None = None) -
     if setup.model is None:
         setup.model = job.model  # the same problem text gives the same model: the first one serves every set
     kw = {f.name: getattr(job, f.name) for f in fields(QuakeJob)}
-    kw.update(records=records, axes=axes, model=setup.model, name=rset.id)
+    # each set is processed once per survey: no disk cache of processed records (it would only churn)
+    kw.update(records=records, axes=axes, model=setup.model, name=rset.id, processed=None)
     return _SurveyJob(**kw, homes=setup.homes)
 
 

@@ -1,0 +1,102 @@
+"""Processed records cached on disk: a record checked again (other scales, limits, home) is not processed again.
+
+``quake.ground.prepare`` (demean, baselines, taper, band-pass, integration, what the
+processing removed) costs the import of scipy.signal (0.5-0.8 s) and the filtering of
+every component, and its result depends only on the record samples, the axes, the
+processing settings and the window. :func:`prepare` keys it by all of these, by the
+source of the modules that compute it and by the package version, and keeps it beside
+the compiled model libraries (``model.compiled.cache_dir()/processed``; ``CAPAMAN_OPT_CACHE``
+moves both). ``CAPAMAN_OPT_PROCESSED_CACHE=0`` turns it off. Entries are written
+atomically; the oldest beyond ``MAX_ENTRIES`` are removed. An entry that cannot be read
+(another version, a truncated file) is processed again and replaced.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import pickle
+from collections.abc import Sequence
+from functools import cache
+from pathlib import Path
+
+import numpy as np
+
+from capaman_opt import __version__
+from capaman_opt.io.records import Record
+from capaman_opt.model.compiled import cache_dir
+from capaman_opt.quake import ground, losses, processing
+from capaman_opt.quake.ground import RecordMotion
+
+MAX_ENTRIES = 64  # a few MB at most: a 90 s record's motion is ~1.3 MB
+
+
+def enabled() -> bool:
+    """True unless ``CAPAMAN_OPT_PROCESSED_CACHE`` is 0/false/off/no."""
+    return os.environ.get("CAPAMAN_OPT_PROCESSED_CACHE", "1").strip().lower() not in ("0", "false", "off", "no")
+
+
+@cache
+def _code_key() -> str:
+    """The package version and the source of the modules whose result is cached."""
+    h = hashlib.sha256(__version__.encode())
+    for mod in (ground, losses, processing):
+        h.update(Path(mod.__file__).read_bytes())
+    return h.hexdigest()
+
+
+def key(
+    records: Sequence[Record],
+    axes: Sequence[str | None] | str | None,
+    settings: dict | None,
+    window_s: tuple[float, float] | None,
+) -> str:
+    """The cache key of ``ground.prepare(records, axes, settings, window_s)``."""
+    h = hashlib.sha256(_code_key().encode())
+    for r in records:
+        h.update(repr((r.source, r.component, r.units, r.dt, r.accel.shape)).encode())
+        h.update(np.ascontiguousarray(r.accel, dtype=float).tobytes())
+    h.update(repr((axes, sorted((settings or {}).items()), window_s)).encode())
+    return h.hexdigest()
+
+
+def prepare(
+    records: Sequence[Record],
+    axes: Sequence[str | None] | str | None = None,
+    settings: dict | None = None,
+    window_s: tuple[float, float] | None = None,
+) -> RecordMotion:
+    """``quake.ground.prepare``, from the disk cache when the same record was processed the same way before.
+
+    Parameters and result as ``ground.prepare``; errors are its errors (nothing is cached then).
+    """
+    if not enabled():
+        return ground.prepare(records, axes, settings, window_s)
+    folder = cache_dir() / "processed"
+    path = folder / f"{key(records, axes, settings, window_s)}.pkl"
+    try:
+        with open(path, "rb") as fh:
+            motion = pickle.load(fh)
+        if isinstance(motion, RecordMotion):
+            os.utime(path)  # recently used: kept by the pruning
+            return motion
+    except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ImportError, TypeError, ValueError):
+        pass
+    motion = ground.prepare(records, axes, settings, window_s)
+    _store(folder, path, motion)
+    return motion
+
+
+def _store(folder: Path, path: Path, motion: RecordMotion) -> None:
+    """Write the entry atomically and prune the oldest; a cache that cannot be written is no error."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        with open(tmp, "wb") as fh:
+            pickle.dump(motion, fh, protocol=pickle.HIGHEST_PROTOCOL)
+        os.replace(tmp, path)
+        entries = sorted(folder.glob("*.pkl"), key=lambda p: p.stat().st_mtime)
+        for old in entries[:-MAX_ENTRIES]:
+            old.unlink(missing_ok=True)
+    except OSError:
+        pass
