@@ -26,11 +26,13 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import importlib
 import io
 import math
 import os
 import pickle
 import sys
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -348,8 +350,10 @@ class _FitProgress:
     """``quake fit`` progress: the build, then window k of n with IPOPT's iteration, objective,
     infeasibility and an ETA from the windows done so far; one plain line per window off a terminal."""
 
-    def __init__(self, line: ProgressLine, clock: Callable[[], float] = time.monotonic) -> None:
-        self.line, self.clock = line, clock
+    def __init__(
+        self, line: ProgressLine, clock: Callable[[], float] = time.monotonic, on_solve: Callable[[], Any] | None = None
+    ) -> None:
+        self.line, self.clock, self.on_solve = line, clock, on_solve
         self.t0: float | None = None
         self.t_win = clock()
         self.done = 0
@@ -367,6 +371,9 @@ class _FitProgress:
             text = f"  building the window NLP ({info['n_windows']} window(s) of {info['nodes']} nodes)"
             self.line.show("build", text, final=True)
         elif info.get("stage") == "solve":
+            if self.on_solve is not None:  # e.g. the figures' imports, while IPOPT runs without the GIL
+                self.on_solve()
+                self.on_solve = None
             self.t0 = self.t_win = self.clock()
         elif info.get("stage") == "check":
             self.line.show("check", f"  dense check of the fitted motion ({info['samples']} samples)", final=True)
@@ -389,10 +396,13 @@ class _FitProgress:
 
 
 def run_fit(args: argparse.Namespace) -> int:
-    """``quake fit``: parse -> best feasible reproduction -> write; returns the exit code."""
+    """``quake fit``: parse -> best feasible reproduction -> write; returns the exit code.
+
+    The figures' libraries (matplotlib, scipy's filters) are imported by a thread while IPOPT
+    solves (without the GIL).
+    """
+    preload: list[threading.Thread] = []
     from capaman_opt.io import export
-    from capaman_opt.plots import peer as peer_plots
-    from capaman_opt.plots import quake as quake_plots
     from capaman_opt.quake import fit as quake_fit
     from capaman_opt.quake import runs
     from capaman_opt.quake.fit.kernel import allow_background_compile
@@ -402,7 +412,7 @@ def run_fit(args: argparse.Namespace) -> int:
     job = _job(args)
     t_start = time.perf_counter()
     line = ProgressLine(sys.stderr)
-    fp = _FitProgress(line)
+    fp = _FitProgress(line, on_solve=lambda: preload.append(_preload(FIT_MODULES)))
     try:
         run = runs.run_fit(job, progress=fp.window, iterations=fp.iteration, notify=fp.notify)
     finally:
@@ -413,6 +423,11 @@ def run_fit(args: argparse.Namespace) -> int:
     d = out_dir(args.out, f"{job.name}_fit" if not args.out else job.name)
     title = f"{job.name} fit: L = {target.length_scale:.4g}, T = {target.time_scale:.4g}"
     periods = quake_fit.spectrum_periods(res, target)
+    for th in preload:
+        th.join()
+    from capaman_opt.plots import peer as peer_plots
+    from capaman_opt.plots import quake as quake_plots
+
     # Two figures drawn by a forked process, two here, then the table; all saved once drawn.
     join = in_child(lambda: _draw({
         "tracking.png": lambda: quake_plots.tracking(target, ev, None, [], title),
@@ -453,6 +468,23 @@ def run_fit(args: argparse.Namespace) -> int:
         print(f"  no crank table written: {why}; --force writes it anyway, marked in report.json")
     print(f"  wrote {d}/: {', '.join(report['files'])}")
     return 0 if res.optimal and report["within_limits"] else 3
+
+
+FIT_MODULES = ("scipy.signal", "matplotlib.figure", "matplotlib.backends.backend_agg",
+               "capaman_opt.plots.quake", "capaman_opt.plots.peer")  # fmt: skip
+
+
+def _preload(modules: tuple[str, ...]) -> threading.Thread:
+    """A daemon thread importing ``modules`` (errors are left for the real import to raise)."""
+
+    def load() -> None:
+        for name in modules:
+            with contextlib.suppress(Exception):
+                importlib.import_module(name)
+
+    th = threading.Thread(target=load, name="capaman-preload", daemon=True)
+    th.start()
+    return th
 
 
 def _fit_table(d: Path, run: runs.FitRun, why: str, force: bool) -> list[str]:
