@@ -109,15 +109,31 @@ class Prefork:
 
 def _serve(modules: tuple[str, ...], r_in: int, w_out: int) -> None:
     """The child: import, wait for the job, run it, send its outcome back, exit."""
-    code, out = 0, b""
-    try:
+
+    def job() -> Any:
         for name in modules:
             importlib.import_module(name)
         with os.fdopen(r_in, "rb") as fh:
             data = fh.read()
-        if data:  # empty: the parent has nothing for us
-            fn, args = pickle.loads(data)
-            out = pickle.dumps((True, fn(*args)), protocol=pickle.HIGHEST_PROTOCOL)
+        if not data:  # empty: the parent has nothing for us
+            return _NOTHING
+        fn, args = pickle.loads(data)
+        return fn(*args)
+
+    _run_and_exit(job, w_out)
+
+
+_NOTHING = object()  # a child with no job sends nothing back
+
+
+def _run_and_exit(work: Callable[[], Any], w_out: int) -> None:
+    """In a child: run ``work``, send ``(True, result)`` or ``(False, "Error: message")`` through
+    ``w_out`` (pickled), and exit without returning into the caller's code."""
+    code, out = 0, b""
+    try:
+        result = work()
+        if result is not _NOTHING:
+            out = pickle.dumps((True, result), protocol=pickle.HIGHEST_PROTOCOL)
     except BaseException as e:  # noqa: BLE001 - whatever it is, the parent says it
         out, code = pickle.dumps((False, f"{type(e).__name__}: {e}")), 1
     try:
@@ -125,3 +141,36 @@ def _serve(modules: tuple[str, ...], r_in: int, w_out: int) -> None:
             fh.write(out)
     finally:
         os._exit(code)
+
+
+def in_child(work: Callable[[], Any], what: str = "drawing the figures") -> Callable[[], Any]:
+    """Run ``work`` in a process forked now while this one goes on; returns the join, which gives
+    its result (pickled back through a pipe) or raises what it raised, as a ``CapamanError``.
+
+    Unlike :class:`Prefork` the child has this process's state as it is now (nothing is
+    pickled to it). Without ``fork`` (or with ``CAPAMAN_OPT_FORK=0``) ``work`` runs at once.
+    The work is independent of what this process does meanwhile (figures, a table, a scale
+    search) and its result small; ``what`` names it in the error.
+    """
+    if not fork_enabled():
+        result = work()
+        return lambda: result
+    sys.stdout.flush()
+    sys.stderr.flush()
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child
+        os.close(r)
+        _run_and_exit(work, w)
+    os.close(w)
+
+    def join() -> Any:
+        with os.fdopen(r, "rb") as fh:
+            data = fh.read()
+        os.waitpid(pid, 0)
+        ok, value = pickle.loads(data) if data else (False, "the process was killed")
+        if not ok:
+            raise CapamanError(f"{what} failed: {value}")
+        return value
+
+    return join

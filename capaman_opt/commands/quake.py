@@ -29,8 +29,6 @@ import contextlib
 import importlib
 import io
 import math
-import os
-import pickle
 import sys
 import threading
 import time
@@ -41,7 +39,7 @@ from typing import TYPE_CHECKING, Any
 from capaman_opt.errors import CapamanError
 
 from . import out_dir, quake_survey
-from .prefork import Prefork
+from .prefork import Prefork, in_child
 from .progress import ProgressLine, ipopt_text
 
 if TYPE_CHECKING:  # the cores are imported by the verbs that run them (``--help`` stays light)
@@ -117,47 +115,6 @@ def _save(d: Path, images: dict[str, bytes]) -> list[str]:
         with export.atomic_open(d / fname, "wb") as fh:
             fh.write(data)
     return list(images)
-
-
-def in_child(work: Callable[[], Any], what: str = "drawing the figures") -> Callable[[], Any]:
-    """Run ``work`` in a forked process while this one goes on; returns the join, which gives its
-    result (pickled back through a pipe) or raises what it raised, as a ``CapamanError``.
-
-    Where there is no ``fork`` (or with ``CAPAMAN_OPT_FORK=0``), ``work`` runs at once. The
-    work is independent of what this process does meanwhile (figures, a table, a scale
-    search) and its result small; ``what`` names it in the error.
-    """
-    if not hasattr(os, "fork") or os.environ.get("CAPAMAN_OPT_FORK", "1").strip() in ("0", "false", "off", "no"):
-        result = work()
-        return lambda: result
-    sys.stdout.flush()
-    sys.stderr.flush()
-    r, w = os.pipe()
-    pid = os.fork()
-    if pid == 0:  # the child: its outcome goes through the pipe; it never returns into the caller
-        os.close(r)
-        code = 0
-        try:
-            out = pickle.dumps((True, work()))
-        except BaseException as e:  # noqa: BLE001 - whatever it is, the parent says it
-            out, code = pickle.dumps((False, f"{type(e).__name__}: {e}")), 1
-        try:
-            with os.fdopen(w, "wb") as fh:
-                fh.write(out)
-        finally:
-            os._exit(code)
-    os.close(w)
-
-    def join() -> Any:
-        with os.fdopen(r, "rb") as fh:
-            data = fh.read()
-        os.waitpid(pid, 0)
-        ok, value = pickle.loads(data) if data else (False, "the writer was killed")
-        if not ok:
-            raise CapamanError(f"{what} failed: {value}")
-        return value
-
-    return join
 
 
 def _check_text(info: dict) -> tuple[str, str, bool]:
