@@ -63,15 +63,26 @@ def _cli(args: list[str], env: dict | None = None, repeat: int = 1) -> tuple[flo
     best, rss, code = math.inf, 0.0, 0
     for _ in range(repeat):
         t0 = time.perf_counter()
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "capaman_opt.cli", *args], env={**os.environ, **(env or {})},
-            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        # Through a small launcher: a child forked from this (large) benchmark process would count
+        # this process's pages as its own peak memory before its exec.
+        proc = subprocess.run(
+            [sys.executable, "-c", _LAUNCHER, sys.executable, "-m", "capaman_opt.cli", *args],
+            env={**os.environ, **(env or {})}, capture_output=True, text=True, check=False,
         )  # fmt: skip
-        _, status, usage = os.wait4(proc.pid, 0)  # this child's own peak memory (the process, not its forks)
-        proc.returncode = code = os.waitstatus_to_exitcode(status)
         best = min(best, time.perf_counter() - t0)
-        rss = max(rss, usage.ru_maxrss / 1024.0)
+        code, peak_kb = (int(x) for x in proc.stdout.split()[-2:])
+        rss = max(rss, peak_kb / 1024.0)
     return best, rss, code
+
+
+# Runs its arguments as a child and prints "exit-code peak-RSS-kB" of that child (the process itself,
+# not its forks: wait4's own usage).
+_LAUNCHER = """
+import os, subprocess, sys
+p = subprocess.Popen(sys.argv[1:], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+_, status, usage = os.wait4(p.pid, 0)
+print(os.waitstatus_to_exitcode(status), usage.ru_maxrss)
+"""
 
 
 VM = {"CAPAMAN_OPT_JIT": "0", "CAPAMAN_OPT_FORK": "0"}
