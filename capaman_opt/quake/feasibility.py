@@ -413,7 +413,10 @@ def _other_branch(model: Model, target: PlatformTarget, ik: IKResult, det: np.nd
     that the table, coming from home, cannot take: after an out-of-reach span Newton may land
     there (e.g. every crank at 110.9 deg instead of home's 69.1 deg, theta 30 deg off).
     """
-    det0 = float(np.linalg.det(np.array(_of(model).position(target.home_alpha)[1])))
+    jac0 = np.array(_of(model).position(target.home_alpha)[1])
+    det0 = float(np.linalg.det(jac0))
+    if not abs(det0) > 1e-9 * np.linalg.norm(jac0) ** 3:  # a home on the fold itself (allow_singular_home)
+        return np.zeros_like(ik.converged)
     return ik.converged & (np.sign(det) != np.sign(det0))
 
 

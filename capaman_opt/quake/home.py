@@ -242,7 +242,7 @@ def singular_home(model: Model, alpha: np.ndarray, ik_cond_max: float = IK_COND_
     beyond = np.flatnonzero(deg >= 90.0 - 1e-9)
     fix = (
         f"choose a home below 90 deg (e.g. 60-65 deg for a vertical part), or set [quake] {ALLOW_KEY} = true "
-        "to use it anyway"
+        "(--allow-singular-home) to use it anyway"
     )
     if beyond.size:
         k = int(beyond[0])
