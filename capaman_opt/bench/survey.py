@@ -56,7 +56,7 @@ def run(print_line: Callable[[str], None] = print, quick: bool = False) -> None:
     sets = record_sets(quick)
     opts = {"length_scale": LENGTH_SCALE, "no_search": quick}
     # a fresh key per run: every worker process builds its set-up once, as in a real survey
-    spec = sv.RunSpec(key=cat.run_key({**opts, "bench": time.time()}, __version__), **opts)
+    spec = sv.RunSpec(key=cat.run_key({**opts, "bench": time.time()}, __version__), cli=tuple(opts.items()))
     what = f"{len(sets)} records, L = {LENGTH_SCALE}, {'no search' if quick else 'with the scale searches'}"
     base = None
     for w in (1, 2):

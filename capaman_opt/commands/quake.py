@@ -41,6 +41,7 @@ from capaman_opt.errors import CapamanError
 from . import out_dir, quake_survey
 from .prefork import Prefork, in_child
 from .progress import ProgressLine, ipopt_text
+from .quake_options import add_record_options, option_values
 
 if TYPE_CHECKING:  # the cores are imported by the verbs that run them (``--help`` stays light)
     from capaman_opt.quake import runs
@@ -65,18 +66,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("records", nargs="*", metavar="RECORD", help="record files (AT2, V2, CSV); default: [quake] records")
-    p.add_argument("--axes", help="axis of each component, e.g. x,y,z ('-' skips one); default: by component name")
-    p.add_argument("--length-scale", metavar="L", help="table length / ground length (default 1)")
-    p.add_argument("--time-scale", metavar="T", help="table time / record time (default sqrt(L))")
-    p.add_argument("--amplitude-scale", metavar="A", help="acceleration factor instead of L (L = A T^2, T = 1)")
     p.add_argument("--problem", metavar="P.toml", help="problem file: [robot], [limits], [export], [quake], ...")
     p.add_argument("--out", metavar="DIR", help="output folder (default results/<name>/)")
-    p.add_argument("--units", help="acceleration unit of CSV records without one (g, m/s^2, cm/s^2)")
-    p.add_argument("--rate", metavar="HZ", help="solve rate in table time (default: the record's own samples)")
-    p.add_argument("--home-alpha-deg", metavar="A", help="home crank angle(s), one or a1,a2,a3 (default: chosen)")
-    p.add_argument("--record-window", metavar="T0,T1", help="keep record time T0..T1 s only")
-    p.add_argument("--allow-singular-home", action="store_true",
-                   help="accept a home at, beyond or too near the alpha = 90 deg singularity")  # fmt: skip
+    add_record_options(p)
 
 
 def _missing_subverb(args: argparse.Namespace) -> int:
@@ -87,13 +79,7 @@ def _missing_subverb(args: argparse.Namespace) -> int:
 def _job(args: argparse.Namespace) -> runs.QuakeJob:
     from capaman_opt.io import quake_problem
 
-    opts = quake_problem.Options(
-        records=list(args.records or []), problem=args.problem, axes=args.axes, length_scale=args.length_scale,
-        time_scale=args.time_scale, amplitude_scale=args.amplitude_scale, units=args.units, rate=args.rate,
-        home_alpha_deg=args.home_alpha_deg, record_window=args.record_window,
-        no_search=bool(getattr(args, "no_search", False)),
-        allow_singular_home=bool(getattr(args, "allow_singular_home", False)),
-    )  # fmt: skip
+    opts = quake_problem.Options(records=list(args.records or []), problem=args.problem, **option_values(args))
     return quake_problem.read(opts)
 
 

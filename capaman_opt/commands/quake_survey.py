@@ -30,6 +30,7 @@ from typing import TYPE_CHECKING, Any, TextIO
 from capaman_opt.errors import InputError
 
 from . import out_dir
+from .quake_options import add_record_options, option_values
 
 if TYPE_CHECKING:  # the survey's libraries (Dask, the catalogue, the record processing) load in ``run`` only,
     # so that ``quake check --help`` and every other quake verb's parser start without them
@@ -38,8 +39,6 @@ if TYPE_CHECKING:  # the survey's libraries (Dask, the catalogue, the record pro
     from capaman_opt.limits import Limits
     from capaman_opt.quake import survey as sv
 
-_OPTIONS = ("axes", "length_scale", "time_scale", "amplitude_scale", "units", "rate", "home_alpha_deg",
-            "record_window", "no_search")  # fmt: skip
 FIGURES = ("survey_scale.png", "survey_demands.png", "survey_motor.png")
 
 
@@ -49,14 +48,7 @@ def add_parser(qs: argparse._SubParsersAction) -> None:
     p.add_argument("records", nargs="*", metavar="RECORDS", help="record files, folders or globs (AT2, V2, CSV)")
     p.add_argument("--catalogue", metavar="FILE.csv", help="catalogue CSV: set,file,axis[,component]")
     p.add_argument("--problem", metavar="P.toml", help="problem file: [limits], [processing], [quake], [survey] ...")
-    p.add_argument("--axes", help="axis of each component of every set, e.g. x,y,z ('-' skips one); default by name")
-    p.add_argument("--length-scale", metavar="L", help="table length / ground length (default 1)")
-    p.add_argument("--time-scale", metavar="T", help="table time / record time (default sqrt(L))")
-    p.add_argument("--amplitude-scale", metavar="A", help="acceleration factor instead of L (L = A T^2, T = 1)")
-    p.add_argument("--units", help="acceleration unit of CSV records without one (g, m/s^2, cm/s^2)")
-    p.add_argument("--rate", metavar="HZ", help="solve rate in table time (default: the record's own samples)")
-    p.add_argument("--home-alpha-deg", metavar="A", help="home crank angle(s), one or a1,a2,a3 (default: chosen)")
-    p.add_argument("--record-window", metavar="T0,T1", help="keep record time T0..T1 s only")
+    add_record_options(p)
     p.add_argument("--no-search", action="store_true", help="skip the max_length_scale / min_time_scale searches")
     p.add_argument("--group", choices=("station", "file"), help="sets from files: by station and event "
                    "(default) or one per file")  # fmt: skip
@@ -108,15 +100,14 @@ def _spec(args: argparse.Namespace, prob: SurveyProblem | None) -> sv.RunSpec:
     from capaman_opt.quake import ground
     from capaman_opt.quake import survey as sv
 
-    opts = {k: getattr(args, k) for k in _OPTIONS}
-    opts["no_search"] = bool(opts["no_search"])
+    opts = option_values(args)
     if opts["axes"]:
         items = [a.strip() for a in opts["axes"].split(",")]
         ground.parse_axes(items, len(items))  # a malformed --axes is everyone's error, not a row's
     fields = {**opts, "problem_text": prob.text if prob else None}
     key = cat.run_key(fields, __version__)
     return sv.RunSpec(key=key, problem_text=prob.text if prob else None,
-                      problem_file=str(prob.path) if prob else None, **opts)  # fmt: skip
+                      problem_file=str(prob.path) if prob else None, cli=tuple(opts.items()))  # fmt: skip
 
 
 def _problem(spec: sv.RunSpec) -> tuple[Limits, dict | None, str | None]:
@@ -266,7 +257,7 @@ def _document(args: argparse.Namespace, spec: sv.RunSpec, sets: list, rows: list
             "problem_file": spec.problem_file,
             "catalogue": args.catalogue,
             "records": list(args.records or []),
-            "options": {k: getattr(spec, k) for k in _OPTIONS},
+            "options": dict(spec.cli),
             "run_key": spec.key,
             "sets": len(sets),
             "engine": engine,

@@ -24,7 +24,7 @@ import re
 import time
 from collections import OrderedDict
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -210,32 +210,22 @@ def group_sets(infos: Sequence[FileInfo], by: str = "station") -> list[RecordSet
 class RunSpec:
     """What every task of one survey shares (small and picklable: it travels with each task).
 
-    The options are strings as typed on the CLI (``io.quake_problem.Options``), None
-    when not given; ``problem_text`` is the problem file without its ``[survey]`` table,
-    ``problem_file`` its path (named in messages). ``key`` is the run key.
+    ``cli``: the CLI options as typed, ``(name, value)`` pairs named as the fields of
+    ``io.quake_problem.Options`` (strings, None when not given; the flags as booleans), those
+    not given taking Options' defaults; ``problem_text`` is the problem file without its
+    ``[survey]`` table, ``problem_file`` its path (named in messages). ``key`` is the run key.
     """
 
     key: str
     problem_text: str | None = None
     problem_file: str | None = None
-    axes: str | None = None
-    length_scale: str | None = None
-    time_scale: str | None = None
-    amplitude_scale: str | None = None
-    units: str | None = None
-    rate: str | None = None
-    home_alpha_deg: str | None = None
-    record_window: str | None = None
-    no_search: bool = False
-    allow_singular_home: bool = False
+    cli: tuple[tuple[str, Any], ...] = ()
 
     def options(self, files: list[str], problem: str | None) -> Any:
         """``io.quake_problem.Options`` for these record files and problem path."""
         from capaman_opt.io.quake_problem import Options
 
-        # every CLI option this spec carries, by Options' own field names (one list: Options')
-        shared = {f.name: getattr(self, f.name) for f in fields(Options) if f.name not in ("records", "problem")}
-        return Options(records=files, problem=problem, **shared)
+        return Options(records=files, problem=problem, **dict(self.cli))
 
 
 def base_row(rset: RecordSet, status: str = "", error: str = "") -> dict:
