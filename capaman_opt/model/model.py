@@ -203,6 +203,7 @@ class Model:
         # Mapped Functions per (name, sample count): bounded, since every record length is a new count.
         self._map_cache = BoundedCache(MAP_CACHE_SIZE)
         self._numeric: dict[str, ca.Function] = {}
+        self._defined: dict[str, ca.Function] = {}
         # Condition numbers by force system: a time-scale search evaluates the same poses again and again.
         self._cond_cache = BoundedCache(COND_CACHE_SIZE)
 
@@ -210,9 +211,17 @@ class Model:
     def numeric(self, name: str) -> ca.Function:
         """The Function ``name`` for numeric evaluation: compiled to C when ``compiled``, else the SX one."""
         if name not in self._numeric:
-            fun = getattr(self, name)
+            fun = self._defined[name] if name in self._defined else getattr(self, name)
             self._numeric[name] = compiled_mod.compile_function(fun) if self.compiled else fun
         return self._numeric[name]
+
+    def define(self, name: str, build: Callable[[], ca.Function]) -> ca.Function:
+        """Add a Function of this robot (``build()``, called once per model) that ``run(name, ...)`` then
+        evaluates as the model's own: compiled when ``compiled``, mapped, cached, long batches chunked.
+        Returns the (symbolic) Function."""
+        if name not in self._defined:
+            self._defined[name] = build()
+        return self._defined[name]
 
     def mapped(self, name: str, n: int) -> ca.Function:
         """The Function ``name`` mapped over n samples, for numeric evaluation (cached).

@@ -19,8 +19,6 @@ grow without bound at the workspace's fold) is taken over the reachable samples 
 
 from __future__ import annotations
 
-import weakref
-from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -28,7 +26,6 @@ import numpy as np
 
 from capaman_opt.errors import InputError
 from capaman_opt.limits import LimitCheck, Limits, evaluation_margins, sample_margins, worst
-from capaman_opt.model import compiled
 from capaman_opt.model.kinematics import direct_kinematics
 from capaman_opt.model.model import Evaluation, IKResult, Model
 from capaman_opt.motion import Trajectory
@@ -40,55 +37,38 @@ from capaman_opt.quake.target import PlatformTarget
 from capaman_opt.quake.verdict import Span, Violation, exceeded, fmt_t, reach_violation, runs, violation
 
 
-class _Rates:
-    """(alpha, v, a) -> (alpha_dot, alpha_ddot, DK margin, det J) by the exact IK Jacobian for one model.
-
-    Compiled with the model (``model.compiled``: C, cached on disk), mapped per sample
-    count in a small LRU (a check and its export-rate twin, the scale searches' grids).
-    """
-
-    MAPS = 8
-
-    def __init__(self, model: Model) -> None:
-        alpha, v, a, u = (ca.SX.sym(s, 3) for s in ("alpha", "v", "a", "u"))
-        dk = direct_kinematics(model.robot, alpha)
-        jac = ca.jacobian(dk["pose"][:3], alpha)
-        ad = ca.solve(jac, v)
-        # Jdot u = d/dt(J u) at fixed u: jtimes of J u along u (AD, not by hand).
-        bias = ca.jtimes(ca.mtimes(jac, u), alpha, u)
-        add = ca.solve(jac, a - ca.substitute(bias, u, ad))
-        # det J: its sign is the assembly branch (it changes only through det J = 0, the fold)
-        f = ca.Function("ik_rates", [alpha, v, a], [ad, add, dk["margin"], ca.det(jac)], ["alpha", "v", "a"],
-                        ["alpha_dot", "alpha_ddot", "margin", "det"])  # fmt: skip
-        self.f = compiled.compile_function(f) if model.compiled else f
-        self.maps: OrderedDict[int, ca.Function] = OrderedDict()
-        # position of H and its Jacobian, for the nearest reachable position (only where the IK fails)
-        self.position = ca.Function("dk_position", [alpha], [dk["pose"][:3], jac])
-
-    def mapped(self, n: int) -> ca.Function:
-        if n in self.maps:
-            self.maps.move_to_end(n)
-        else:
-            self.maps[n] = self.f.map(n, "serial")
-            if len(self.maps) > self.MAPS:
-                self.maps.popitem(last=False)
-        return self.maps[n]
+def _ik_rates(model: Model) -> ca.Function:
+    """(alpha, v, a) -> (alpha_dot, alpha_ddot, DK margin, det J) by the exact IK Jacobian (one sample)."""
+    alpha, v, a, u = (ca.SX.sym(s, 3) for s in ("alpha", "v", "a", "u"))
+    dk = direct_kinematics(model.robot, alpha)
+    jac = ca.jacobian(dk["pose"][:3], alpha)
+    ad = ca.solve(jac, v)
+    # Jdot u = d/dt(J u) at fixed u: jtimes of J u along u (AD, not by hand).
+    bias = ca.jtimes(ca.mtimes(jac, u), alpha, u)
+    add = ca.solve(jac, a - ca.substitute(bias, u, ad))
+    # det J: its sign is the assembly branch (it changes only through det J = 0, the fold)
+    return ca.Function("ik_rates", [alpha, v, a], [ad, add, dk["margin"], ca.det(jac)], ["alpha", "v", "a"],
+                       ["alpha_dot", "alpha_ddot", "margin", "det"])  # fmt: skip
 
 
-_RATES: weakref.WeakKeyDictionary[Model, _Rates] = weakref.WeakKeyDictionary()
+def _dk_position(model: Model) -> ca.Function:
+    """alpha -> (position of H, its Jacobian), for the nearest reachable position (where the IK fails)."""
+    alpha = ca.SX.sym("alpha", 3)
+    p = direct_kinematics(model.robot, alpha)["pose"][:3]
+    return ca.Function("dk_position", [alpha], [p, ca.jacobian(p, alpha)])
+
+
+def _rates(model: Model, alpha: np.ndarray, vel: np.ndarray, acc: np.ndarray) -> list[np.ndarray]:
+    """``_ik_rates`` on every sample, through the model's numeric path (compiled, mapped, chunked)."""
+    model.define("ik_rates", lambda: _ik_rates(model))
+    return model.run("ik_rates", np.nan_to_num(alpha, nan=1.0), vel, acc)
+
+
+def _position(model: Model) -> ca.Function:
+    return model.define("dk_position", lambda: _dk_position(model))
+
+
 REUSE_TOL_M = 1e-12  # positions closer than this to a converged IK's are "the same" (round-off of the scaling)
-
-
-def _of(model: Model) -> _Rates:
-    r = _RATES.get(model)
-    if r is None:
-        r = _RATES[model] = _Rates(model)
-    return r
-
-
-def _rates(model: Model, n: int) -> ca.Function:
-    """The mapped rates Function of ``model`` for ``n`` samples (built once per model)."""
-    return _of(model).mapped(n)
 
 
 LM_ITERATIONS = 120  # damped least-squares steps of the nearest reachable position (linear at the fold)
@@ -106,7 +86,7 @@ def _nearest_reach(model: Model, pos: np.ndarray, starts: list[np.ndarray]) -> n
     m = pos.shape[0]
     a = np.vstack([np.where(np.isfinite(s0), s0, starts[0]) for s0 in starts])
     tgt = np.vstack([pos] * len(starts))
-    f = _of(model).position.map(a.shape[0])
+    f = _position(model).map(a.shape[0])
 
     def at(al: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         p, j = f(al.T)
@@ -358,8 +338,10 @@ def check(
     other = _other_branch(model, target, ik, det)
     if other.any():  # solved again from home; what stays on the other branch is not this table's pose
         ik = _home_branch(model, target, pos, ik, other)
+        ad, add, posed, det = _crank_rates(target, model, _where_converged(ik, ik.alpha), ik.converged)
+        still = _other_branch(model, target, ik, det)
+        ik, posed = _not_reached(ik, still, target.home_alpha), posed & ~still
         wrapped = ik.alpha
-        ad, add, posed, det = _crank_rates(target, model, _where_converged(ik, wrapped), ik.converged)
     # reachable: the pose is real and the IK well conditioned; only these are evaluated (every limit)
     valid = posed & (ik.cond <= ik_cond_max)
     spans = _spans(model, target, ik, valid, attempted)
@@ -394,7 +376,7 @@ def _crank_rates(
     acc = np.zeros((n, 3))
     vel[:, target.axis_index] = target.vel
     acc[:, target.axis_index] = target.accel
-    ad, add, margin, det = compiled.buffer_call(_rates(model, n), [np.nan_to_num(alpha, nan=1.0), vel, acc], n)
+    ad, add, margin, det = _rates(model, alpha, vel, acc)
     finite = np.all(np.isfinite(alpha) & np.isfinite(ad) & np.isfinite(add), axis=1)
     with np.errstate(invalid="ignore"):
         valid = converged & finite & (np.min(margin, axis=1) > 0)
@@ -413,7 +395,7 @@ def _other_branch(model: Model, target: PlatformTarget, ik: IKResult, det: np.nd
     that the table, coming from home, cannot take: after an out-of-reach span Newton may land
     there (e.g. every crank at 110.9 deg instead of home's 69.1 deg, theta 30 deg off).
     """
-    jac0 = np.array(_of(model).position(target.home_alpha)[1])
+    jac0 = np.array(_position(model)(target.home_alpha)[1])
     det0 = float(np.linalg.det(jac0))
     if not abs(det0) > 1e-9 * np.linalg.norm(jac0) ** 3:  # a home on the fold itself (allow_singular_home)
         return np.zeros_like(ik.converged)
@@ -421,23 +403,25 @@ def _other_branch(model: Model, target: PlatformTarget, ik: IKResult, det: np.nd
 
 
 def _home_branch(model: Model, target: PlatformTarget, pos: np.ndarray, ik: IKResult, other: np.ndarray) -> IKResult:
-    """The IK of the ``other``-branch samples solved again, each run of them from home; what still lands
-    on the other branch counts as not reached (no pose of this table's assembly)."""
+    """The IK of the ``other``-branch samples solved again, each run of them from home."""
     idx = np.flatnonzero(other)
     starts = np.flatnonzero(np.diff(idx, prepend=-2) > 1)
     r = model.inverse(pos[idx], ("x", "y", "z"), alpha0=np.tile(target.home_alpha, (starts.size, 1)), tol=IK_TOL,
                       starts=starts)  # fmt: skip
     alpha, res, cond, conv = ik.alpha.copy(), ik.residual.copy(), ik.cond.copy(), ik.converged.copy()
     alpha[idx], res[idx], cond[idx], conv[idx] = wrap(r.alpha, target.home_alpha), r.residual, r.cond, r.converged
-    fixed = IKResult(alpha, res, cond, conv)
-    n = len(pos)
-    vel = np.zeros((n, 3))
-    _, _, _, det = compiled.buffer_call(_rates(model, n), [np.nan_to_num(alpha, nan=1.0), vel, vel], n)
-    still = _other_branch(model, target, fixed, det.reshape(-1))
-    conv[still] = False
-    res[still] = np.inf  # a pose of the other assembly reaches the point, not this one
-    alpha[still] = target.home_alpha  # a seed on this branch for the nearest reachable position
     return IKResult(alpha, res, cond, conv)
+
+
+def _not_reached(ik: IKResult, still: np.ndarray, home_alpha: np.ndarray) -> IKResult:
+    """The IK with the ``still``-other-branch samples counted as not reached: a pose of the other
+    assembly reaches the point, not this one."""
+    if not still.any():
+        return ik
+    alpha, res, conv = ik.alpha.copy(), ik.residual.copy(), ik.converged.copy()
+    conv[still], res[still] = False, np.inf
+    alpha[still] = home_alpha  # a seed on this branch for the nearest reachable position
+    return IKResult(alpha, res, ik.cond, conv)
 
 
 def _ik_limits(
