@@ -311,10 +311,11 @@ class NLP:
         phase: str = "",
         lam_x0: np.ndarray | None = None,
         lam_g0: np.ndarray | None = None,
+        iter0: int = 0,
     ) -> Outcome:
-        """Solve once; progress (if given) is called at every IPOPT iteration."""
+        """Solve once; progress (if given) is called at every IPOPT iteration (counted from ``iter0``)."""
         cb = self.callback
-        cb.fn, cb.phase, cb.iter = progress, phase, 0
+        cb.fn, cb.phase, cb.iter = progress, phase, iter0
         cb.lbg, cb.ubg = np.asarray(lbg, float), np.asarray(ubg, float)
         args: dict[str, Any] = {"x0": x0, "p": p, "lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg}
         if lam_x0 is not None:

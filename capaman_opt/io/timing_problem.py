@@ -12,7 +12,8 @@ transcription (SI and radians; the only place that knows the file's units and ke
                 ``samples_per_segment`` (cubic-times transcription, default 21).
 ``[solver]``    ``max_iter`` (default 3000), ``tol`` (default 1e-8), ``ipopt`` (a table passed
                 to IPOPT as is), ``min_time`` ("auto" | "pass" | "ipopt": how min_time is solved
-                on a path, see ``Transcription``).
+                on a path, see ``Transcription``), ``screen`` (default true: on large path
+                NLPs, IPOPT holds only the limit rows that may bind; false: every row).
 
 Errors of the domain objects carry their table and key; they are placed in the file here.
 """
@@ -43,7 +44,7 @@ DEG = math.pi / 180.0
 PATH_KEYS = ("waypoints_deg", "shape", "file")
 OBJECTIVE_KEYS = ("kind", "weight_time", "weight_torque")
 TIMING_KEYS = ("duration_s", "max_duration_s", "grid_points", "zero_end_accel", "samples_per_segment")
-SOLVER_KEYS = ("max_iter", "tol", "ipopt", "min_time")
+SOLVER_KEYS = ("max_iter", "tol", "ipopt", "min_time", "screen")
 X = TypeVar("X")
 
 
@@ -101,8 +102,9 @@ def _solver(problem: Problem) -> dict:
     ):
         raise sv.error("ipopt", "expected a table of IPOPT options (name = number or string)")
     min_time = sv.string("min_time", "auto", choices=MIN_TIME_SOLVERS)
+    screen = sv.boolean("screen", True)
     sv.finish()
-    return {"max_iter": max_iter, "tol": tol, "ipopt": tuple(ipopt.items()), "min_time": min_time}
+    return {"max_iter": max_iter, "tol": tol, "ipopt": tuple(ipopt.items()), "min_time": min_time, "screen": screen}
 
 
 def _path(problem: Problem) -> CrankPath:

@@ -7,6 +7,7 @@ on the grid and solves again from the previous solution (``restart``).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Any
 
@@ -14,7 +15,7 @@ import numpy as np
 
 from capaman_opt.nlp import RowInfo
 from capaman_opt.timing import path_pass
-from capaman_opt.timing.coefficients import path_coefficients
+from capaman_opt.timing.coefficients import max_feasible_b, path_coefficients
 from capaman_opt.timing.constraints import (
     FAMILY_WORDS,
     LIMIT_KEYS,
@@ -23,14 +24,42 @@ from capaman_opt.timing.constraints import (
     limit_flags,
     row_bounds,
 )  # fmt: skip
-from capaman_opt.timing.method import Solution
-from capaman_opt.timing.path_nlp import PARAM_KEYS, PathNLP, constraint_points, energy_points, path_nlp
+from capaman_opt.timing.method import RowTable, Solution
+from capaman_opt.timing.path_nlp import (
+    PARAM_KEYS,
+    SCREENED,
+    PathNLP,
+    RowValues,
+    constraint_points,
+    energy_points,
+    path_nlp,
+    row_points,
+    row_values,
+)  # fmt: skip
 from capaman_opt.timing.paths import CrankPath, LinearPath, MotionPath
 from capaman_opt.timing.problem import Progress, TimingProblem, Transcription
 from capaman_opt.timing.schedules import LINEAR, BlendSchedule, GridSchedule, LinearSchedule, PathSchedule, make_grid
 from capaman_opt.timing.verify import check_geometry, mvc_words, static_words
 
 PATH_TIGHTEN = ("torque", "speed", "accel", "torque_speed", "jerk", "torque_rate")  # limits that timing moves
+
+# Screening. IPOPT's iteration costs in proportion to the rows, and on a fine grid with every
+# limit set most of them never come near their bound (3.6 % bind at the optimum of
+# problems/spline_all_limits.toml). Above SCREEN_ROWS limit rows, an NLP holds only the rows
+# that may bind: at first those at SCREEN_START of their bound or more at the start (and, at
+# every point, the crank nearest its torque, speed and acceleration bounds, so that the
+# relaxation is bounded); after each solve, every row left out that reaches SCREEN_NEAR of its
+# bound joins (with its neighbours), and the NLP is solved again from there while some row left
+# out is at or over its bound. A solution that meets every row of the structure solves the
+# whole NLP (it is the optimum of a relaxation and feasible for the rest).
+SCREEN_ROWS = 3000
+SCREEN_START = 0.5
+SCREEN_NEAR = 0.9
+SCREEN_ROUNDS = 8
+SCREEN_GROW = 3
+# IPOPT from a previous solution and its multipliers (the next screening round, a tightened solve).
+WARM_START = {"warm_start_init_point": "yes", "warm_start_bound_push": 1e-6, "warm_start_mult_bound_push": 1e-6,
+              "warm_start_slack_bound_push": 1e-6}  # fmt: skip
 
 
 def base_schedule(path: CrankPath) -> PathSchedule:
@@ -66,6 +95,9 @@ class PathMethod:
         self.bs = 1.0  # scale of b in the NLP (1 / the initial duration^2)
         self.grid = None
         self._energy: dict | None = None
+        self.keep: dict[str, np.ndarray] | None = None  # the rows of the screened NLPs (grows, never shrinks)
+        self._b_mvc: np.ndarray | None = None
+        self.rounds: list[int] = []  # screening rounds of each screened solve (-1: it fell back to the whole NLP)
 
     # ------------------------------------------------------------ data
     def prepare(self) -> None:
@@ -102,10 +134,13 @@ class PathMethod:
 
     def bounds(self, pn: PathNLP, dur: tuple[float, float] | None) -> tuple[np.ndarray, np.ndarray]:
         """lbg, ubg: the tightened limits (the speed rows hold the squared speed), structure, duration."""
+        return self._row_bounds(pn.nlp.rows, dur)
+
+    def _row_bounds(self, rows: Any, dur: tuple[float, float] | None) -> tuple[np.ndarray, np.ndarray]:
         b = row_bounds(self.limits, self.tight, dur)
         if "speed" in b:
             b["speed"] = (-np.inf, b["speed"][1] ** 2)
-        return fill_bounds(pn.nlp.rows, pn.nlp.ng, b)
+        return fill_bounds(rows, rows.n, b)
 
     def node_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Bounds on b at the nodes (1/s^2): >= 0, 0 at stops, and on constant-a grids the speed limit.
@@ -126,11 +161,22 @@ class PathMethod:
         ub[g.stop] = 0.0
         return lb, ub
 
-    def xbounds(self, pn: PathNLP) -> tuple[np.ndarray, np.ndarray]:
-        """lbx, ubx: ``node_bounds`` on b (scaled), peaks >= 0."""
+    def _node_mvc(self) -> np.ndarray:
+        """The maximum velocity curve at the start of every interval (1/s^2, a little above: a bound)."""
+        if self._b_mvc is None:
+            at = np.flatnonzero(self.pts.theta == 0)  # one per interval, in order
+            coef = {k: self.coef[k][at] for k in ("g", "m", "c", "d1", "d2")}
+            b = max_feasible_b(coef, self.limits)
+            self._b_mvc = np.where(b >= 0, b * (1 + 1e-9) + 1e-12, np.inf)
+        return self._b_mvc
+
+    def xbounds(self, pn: PathNLP, screened: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """lbx, ubx: ``node_bounds`` on b (scaled), peaks >= 0; screened, also the maximum velocity curve."""
         n, nx = self.grid.n, pn.nlp.nx
         lbx, ubx = np.full(nx, -np.inf), np.full(nx, np.inf)
         lb, ub = self.node_bounds()
+        if screened:  # implied by the rows at each node's start, whichever are in: the relaxation stays bounded
+            ub[:n] = np.minimum(ub[:n], self._node_mvc())
         lbx[: n + 1], ubx[: n + 1] = lb / self.bs, ub / self.bs
         lbx[n + 1 + 2 * len(pn.ilin) :] = 0.0  # peak copies
         return lbx, ubx
@@ -182,14 +228,128 @@ class PathMethod:
             )  # fmt: skip
             if sol is not None:
                 return sol
+        b0, x_start, *warm = start
+        if self._screens(kind):
+            return self._solve_screened(kind, dur, b0, x_start, warm[0] if warm else None, progress, phase)
         pn = path_nlp(self.grid, kind, self.flags, dur is not None, self.tr.ipopt_options())
-        lbg, ubg = self.bounds(pn, dur)
-        lbx, ubx = self.xbounds(pn)
-        b0, x_start = start
+        return self._solve_nlp(pn, kind, dur, self._x_start(pn, b0, x_start), progress, phase, False)
+
+    def _x_start(self, pn: PathNLP, b0: np.ndarray, x_start: np.ndarray | None) -> np.ndarray:
         peak0 = float(np.max(np.abs(self.coef["g"]))) * 1.5 + 1e-3
-        x0 = self.x0(pn, b0, peak0) if x_start is None or x_start.size != pn.nlp.nx else x_start
-        out = pn.nlp.solve(np.clip(x0, lbx, ubx), self.params(pn), lbx, ubx, lbg, ubg, progress=progress, phase=phase)
+        return self.x0(pn, b0, peak0) if x_start is None or x_start.size != pn.nlp.nx else x_start
+
+    def _solve_nlp(self, pn: PathNLP, kind: str, dur, x0: np.ndarray, progress: Progress | None, phase: str,
+                   screened: bool, iter0: int = 0, lam: tuple | None = None) -> Solution:  # fmt: skip
+        """One IPOPT solve from x0 (and multipliers ``lam`` = (lam_g, lam_x) of its rows, for a warm start)."""
+        lbg, ubg = self.bounds(pn, dur)
+        lbx, ubx = self.xbounds(pn, screened)
+        kw = {} if lam is None else {"lam_g0": lam[0], "lam_x0": lam[1]}
+        out = pn.nlp.solve(np.clip(x0, lbx, ubx), self.params(pn), lbx, ubx, lbg, ubg, progress=progress, phase=phase,
+                           iter0=iter0, **kw)  # fmt: skip
         return Solution(out, lbg, ubg, pn.nlp, self._schedule(out.x, pn, dur), kind, pn.nlp.build_s)
+
+    # ------------------------------------------------------------ screening
+    def _screens(self, kind: str) -> bool:
+        """Whether the NLPs of this grid are screened (see ``SCREEN_ROWS``)."""
+        if kind == "min_peak_torque" or not self.tr.screen:
+            return False
+        n_limit = sum(3 * row_points(self.grid, self.pts, f).size for f in SCREENED if f in self._families())
+        return n_limit > SCREEN_ROWS
+
+    def _families(self) -> set[str]:
+        fams = {"torque"}
+        for flag, names in (("speed", ["speed"]), ("accel", ["accel"]),
+                            ("torque_speed", ["torque_speed_pos", "torque_speed_neg"]),
+                            ("jerk", ["jerk"]), ("torque_rate", ["torque_rate"])):  # fmt: skip
+            if flag in self.flags:
+                fams.update(names)
+        return fams
+
+    @staticmethod
+    def _ratios(rv: RowValues, g: np.ndarray, lbg: np.ndarray, ubg: np.ndarray) -> dict:
+        """family -> (points, 3) value of every limit row (``g``) over the bound it is nearer to."""
+        out = {}
+        for fam in SCREENED:
+            if fam not in rv.rows:
+                continue
+            s = rv.rows.slice(fam)
+            lo, hi, v = lbg[s], ubg[s], g[s]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                r = np.fmax(np.where(np.isfinite(hi) & (hi > 0), v / hi, np.nan),
+                            np.where(np.isfinite(lo) & (lo < 0), v / lo, np.nan))  # fmt: skip
+            out[fam] = np.nan_to_num(r, nan=-np.inf).reshape((-1, 3), order="F")
+        return out
+
+    @staticmethod
+    def _grow(mask: np.ndarray) -> np.ndarray:
+        """A mask with the SCREEN_GROW points either side of each marked one (same crank) marked too."""
+        out = mask.copy()
+        for k in range(1, SCREEN_GROW + 1):
+            out[k:] |= mask[:-k]
+            out[:-k] |= mask[k:]
+        return out
+
+    def _initial_keep(self, ratios: dict) -> dict[str, np.ndarray]:
+        keep = {}
+        for fam, r in ratios.items():
+            k = r >= SCREEN_START
+            if fam in ("torque", "speed", "accel"):  # every point keeps a bound on a and b
+                k[np.arange(len(r)), np.argmax(r, axis=1)] = True
+            keep[fam] = self._grow(k)
+        return keep
+
+    def _solve_screened(self, kind: str, dur, b0: np.ndarray, x_start: np.ndarray | None, warm: tuple | None,
+                        progress: Progress | None, phase: str) -> Solution:  # fmt: skip
+        """Solve on screened NLPs until no row left out is at or over its bound (see ``SCREEN_ROWS``);
+        the whole NLP if that takes more than ``SCREEN_ROUNDS`` rounds or a screened solve fails.
+
+        ``warm``: multipliers (lam_g of every row of the structure, lam_x) to start from, with ``x_start``.
+        """
+        rv = row_values(self.grid, kind, self.flags, dur is not None)
+        lbg_all, ubg_all = self._row_bounds(rv.rows, dur)
+        p = self.params(rv.layout)
+        x = self._x_start(rv.layout, b0, x_start)
+        if self.keep is None:
+            self.keep = self._initial_keep(self._ratios(rv, np.asarray(rv.fn(x, p)).ravel(), lbg_all, ubg_all))
+        iters, secs = 0, 0.0
+        for rnd in range(SCREEN_ROUNDS):
+            ipopt = self.tr.ipopt_options() if warm is None else {**self.tr.ipopt_options(), **WARM_START}
+            pn = path_nlp(self.grid, kind, self.flags, dur is not None, ipopt, keep=self.keep)
+            index = pn.index_in(rv.rows)
+            lam = None if warm is None else (warm[0][index], warm[1])
+            sol = self._solve_nlp(pn, kind, dur, x, progress, phase, True, iter0=iters, lam=lam)
+            iters, secs = iters + sol.iterations, secs + sol.outcome.solve_s
+            if not sol.success or not np.all(np.isfinite(sol.x)):
+                break
+            g_all = np.asarray(rv.fn(sol.x, p)).ravel()
+            ratios = self._ratios(rv, g_all, lbg_all, ubg_all)
+            over = False
+            for fam, r in ratios.items():
+                left = ~self.keep[fam]
+                over |= bool(np.any(left & (r > 1 + 1e-6)))
+                self.keep[fam] = self.keep[fam] | self._grow(left & (r >= SCREEN_NEAR))
+            if not over:
+                return self._whole(sol, rv, index, g_all, lbg_all, ubg_all, iters, secs, rnd + 1)
+            lam_all = np.zeros(rv.rows.n)
+            lam_all[index] = sol.outcome.lam_g
+            x, warm = sol.x, (lam_all, sol.outcome.lam_x)
+        pn = path_nlp(self.grid, kind, self.flags, dur is not None, self.tr.ipopt_options())
+        sol = self._solve_nlp(pn, kind, dur, self._x_start(pn, b0, x_start), progress, phase, False, iter0=iters)
+        return self._whole(sol, rv, None, sol.g, sol.lbg, sol.ubg, iters + sol.iterations,
+                           secs + sol.outcome.solve_s, -1)  # fmt: skip
+
+    def _whole(self, sol: Solution, rv: RowValues, index: np.ndarray | None, g_all: np.ndarray, lbg: np.ndarray,
+               ubg: np.ndarray, iters: int, secs: float, rounds: int) -> Solution:  # fmt: skip
+        """A screened solution as the whole structure's: every row's value and bounds, the multipliers
+        of the rows left out 0 (off their bounds), the iterations and time of every round."""
+        lam = sol.outcome.lam_g
+        if index is not None:
+            lam = np.zeros(rv.rows.n)
+            lam[index] = sol.outcome.lam_g
+        self.rounds.append(rounds)
+        st = {**sol.outcome.stats, "t_wall_total": secs, "screen_rounds": rounds, "rows_solved": int(sol.lbg.size)}
+        out = dataclasses.replace(sol.outcome, g=g_all, lam_g=lam, iterations=iters, solve_s=secs, stats=st)
+        return dataclasses.replace(sol, outcome=out, lbg=lbg, ubg=ubg, nlp=RowTable(rv.rows, sol.build_s))
 
     def _schedule(self, x: np.ndarray, pn: PathNLP, dur: tuple[float, float] | None) -> GridSchedule | None:
         if not np.all(np.isfinite(x)):
@@ -212,13 +372,19 @@ class PathMethod:
             return None
 
     def restart(self, sol: Solution) -> Any:
-        return sol.schedule.b, (sol.x if sol.solver == "IPOPT" else None)
+        if sol.solver != "IPOPT":
+            return sol.schedule.b, None
+        return sol.schedule.b, sol.x, (sol.outcome.lam_g, sol.outcome.lam_x)  # multipliers: screened NLPs use them
 
     def stretched(self, sol: Solution, duration: float) -> Any | None:
         return sol.schedule.b * (sol.schedule.duration / duration) ** 2, None
 
     def result_stats(self, sol: Solution) -> dict:
-        return {}
+        """The rows the last IPOPT solve held; screened, the rounds of every solve (-1: the whole NLP)."""
+        out = {"rows_solved": int(sol.outcome.stats.get("rows_solved", sol.lbg.size))} if sol.solver == "IPOPT" else {}
+        if self.rounds:
+            out["screen_rounds"] = list(self.rounds)
+        return out
 
     # ------------------------------------------------------------ words
     def describe_row(self, info: RowInfo, sol: Solution) -> str:

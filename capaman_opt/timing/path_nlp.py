@@ -10,6 +10,8 @@ imposed on both sides of every node and at every interval midpoint (``constraint
 
 from __future__ import annotations
 
+import hashlib
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -20,6 +22,8 @@ from capaman_opt.timing.cache import PATH_NLPS
 from capaman_opt.timing.schedules import CONST, LINEAR, NQ_TIME, RAMP_IN, RAMP_OUT, Grid, gauss01
 
 NQ_TAU = 3  # Gauss points for the torque-squared integral on every interval
+# Limit families whose rows a screened NLP may leave out (``Keep``); structure rows are always in.
+SCREENED = ("torque", "speed", "accel", "torque_speed_pos", "torque_speed_neg", "jerk", "torque_rate")
 PARAM_KEYS = {"G": "g", "M": "m", "C": "c", "D1": "d1", "D2": "d2", "D3": "d3", "dG": "dg", "dM": "dm", "dC": "dc"}
 
 
@@ -37,6 +41,18 @@ class Points:
     def n(self) -> int:
         """Number of points."""
         return len(self.ip)
+
+
+Keep = Mapping[str, np.ndarray]
+"""The rows a screened NLP holds: family -> (points of the family, 3) bool, True where the row is in."""
+
+
+def keep_key(keep: Keep | None) -> tuple | None:
+    """A hashable digest of a ``Keep`` (None: every row)."""
+    if keep is None:
+        return None
+    return tuple((fam, hashlib.blake2b(np.packbits(keep[fam]).tobytes(), digest_size=16).hexdigest())
+                 for fam in sorted(keep))  # fmt: skip
 
 
 def constraint_points(grid: Grid) -> Points:
@@ -185,25 +201,38 @@ class PathNLP:
 
     Attributes
     ----------
-    nlp : the solver (rows named and explained, see ``capaman_opt.nlp``).
+    nlp : the solver (rows named and explained, see ``capaman_opt.nlp``); a ``Layout`` in ``RowValues``.
     param_names : path-data parameter blocks, in order (keys of ``PARAM_KEYS``).
     ilin : linear-a intervals (they have sigma_ddot variables).
     speed_bound : the speed limit at the nodes is a bound on b (constant-a grids).
     energy : the parameters include the torque-squared Gauss points' data.
+    kept : its number of rows (fewer than the structure's when screened).
+    selected : screened family -> the indices of its rows in the family's whole (crank-major) layout.
     """
 
-    nlp: nlp.NLP
+    nlp: nlp.NLP | Layout
     param_names: list = field(default_factory=list)
     ilin: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
     speed_bound: bool = False
     energy: bool = False
+    kept: int = 0
+    selected: dict = field(default_factory=dict)
+
+    def index_in(self, rows: nlp.Rows) -> np.ndarray:
+        """The index of each of its rows among ``rows`` (the whole structure's, same families in the same order)."""
+        parts = []
+        for fam in self.nlp.rows.families():
+            s = rows.slice(fam)
+            sel = self.selected.get(fam)
+            parts.append(np.arange(s.start, s.stop) if sel is None else s.start + sel)
+        return np.concatenate(parts) if parts else np.zeros(0, int)
 
 
 class _Builder:
     """Symbols and rows of one path NLP, built family by family."""
 
-    def __init__(self, grid: Grid, kind: str, flags: frozenset) -> None:
-        self.grid, self.kind, self.flags = grid, kind, flags
+    def __init__(self, grid: Grid, kind: str, flags: frozenset, keep: Keep | None = None) -> None:
+        self.grid, self.kind, self.flags, self.keep = grid, kind, flags, keep
         n = grid.n
         self.pts = constraint_points(grid)
         P = self.pts.n
@@ -226,6 +255,7 @@ class _Builder:
         self.a_p, self.b_p, self.parts = _ab_expr(self.pts, self.b, self.aL, self.aR, self.h)
         self.tau = self.par["M"] * self._rep(self.a_p) + self.par["C"] * self._rep(self.b_p) + self.par["G"]
         self.rows = nlp.Rows()
+        self.selected: dict[str, np.ndarray] = {}  # screened family -> its kept rows in the whole layout
 
     @staticmethod
     def _rep(v: ca.SX) -> ca.SX:
@@ -235,7 +265,16 @@ class _Builder:
         """A limit family at the constraint points (P x 3, only the family's points kept), or a vector."""
         if expr.size1() == self.pts.n and expr.size2() == 3:
             idx = row_points(self.grid, self.pts, family)
-            self.rows.add(family, expr[[int(i) for i in idx], :], points=idx)
+            sub = expr[[int(i) for i in idx], :]
+            if self.keep is None or family not in self.keep:
+                self.rows.add(family, sub, points=idx)
+                return
+            # Screened: the kept rows of the crank-major layout, each explained by its own crank and point.
+            sel = np.flatnonzero(np.asarray(self.keep[family], bool).ravel(order="F"))
+            self.selected[family] = sel
+            crank, point = sel // len(idx) + 1, idx[sel % len(idx)]
+            self.rows.add(family, ca.vec(sub)[[int(i) for i in sel]],
+                          explainer=lambda j: nlp.RowInfo(family, int(crank[j]), int(point[j])))  # fmt: skip
         else:
             self.rows.add(family, expr, points=points)
 
@@ -359,8 +398,9 @@ def derivatives(x: ca.SX, p: ca.SX, f: ca.SX, rows: nlp.Rows, linear_f: bool) ->
     }
 
 
-def _build(grid: Grid, kind: str, flags: frozenset, duration_row: bool, ipopt: dict) -> PathNLP:
-    bld = _Builder(grid, kind, flags)
+def _builder(grid: Grid, kind: str, flags: frozenset, duration_row: bool, keep: Keep | None) -> tuple:
+    """The builder with every row family, the variables, parameters and objective."""
+    bld = _Builder(grid, kind, flags, keep)
     bld.limit_rows()
     bld.structure_rows()
     dt = _interval_times(grid, bld.b, bld.aL, bld.aR, bld.h)
@@ -368,20 +408,66 @@ def _build(grid: Grid, kind: str, flags: frozenset, duration_row: bool, ipopt: d
     if duration_row:
         bld.add("duration", T)
     f = bld.objective(T, dt)
-    x, p = ca.vertcat(*bld.xs), ca.vertcat(*bld.plist)
+    return bld, ca.vertcat(*bld.xs), ca.vertcat(*bld.plist), f
+
+
+def _build(grid: Grid, kind: str, flags: frozenset, duration_row: bool, ipopt: dict, keep: Keep | None) -> PathNLP:
+    bld, x, p, f = _builder(grid, kind, flags, duration_row, keep)
     solver = nlp.NLP("timing", x, f, p, bld.rows, ipopt, derivatives(x, p, f, bld.rows, kind == "min_peak_torque"))
     linear = bool(np.any(grid.types == LINEAR))
     energy = kind in ("min_torque_squared", "weighted")
-    return PathNLP(solver, bld.names, bld.ilin, speed_bound=not linear, energy=energy)
+    return PathNLP(solver, bld.names, bld.ilin, speed_bound=not linear, energy=energy, kept=bld.rows.n,
+                   selected=bld.selected)  # fmt: skip
 
 
-def path_nlp(grid: Grid, kind: str, flags: frozenset, duration_row: bool, ipopt: dict) -> PathNLP:
+@dataclass
+class Layout:
+    """The variables and rows of a structure, without a solver (``RowValues.layout``)."""
+
+    nx: int
+    rows: nlp.Rows
+
+
+@dataclass
+class RowValues:
+    """Every row of a grid structure as a Function of the NLP's variables and parameters, without
+    derivatives: what a screened NLP's solution is checked against.
+
+    Attributes
+    ----------
+    fn : (x, p) -> every row.
+    rows : the rows (they explain themselves).
+    layout : the structure's ``PathNLP`` layout (variables, parameters), with a ``Layout`` for the solver.
+    """
+
+    fn: ca.Function
+    rows: nlp.Rows
+    layout: PathNLP
+
+
+def row_values(grid: Grid, kind: str, flags: frozenset, duration_row: bool) -> RowValues:
+    """The ``RowValues`` of a structure, built once (bounded cache)."""
+
+    def build() -> RowValues:
+        bld, x, p, _ = _builder(grid, kind, flags, duration_row, None)
+        linear = bool(np.any(grid.types == LINEAR))
+        layout = PathNLP(Layout(int(x.numel()), bld.rows), bld.names, bld.ilin, speed_bound=not linear,
+                         energy=kind in ("min_torque_squared", "weighted"), kept=bld.rows.n)  # fmt: skip
+        return RowValues(ca.Function("timing_rows", [x, p], [bld.rows.g()]), bld.rows, layout)
+
+    return PATH_NLPS.get(("rows", grid.key(), kind, flags, duration_row), build)
+
+
+def path_nlp(
+    grid: Grid, kind: str, flags: frozenset, duration_row: bool, ipopt: dict, keep: Keep | None = None
+) -> PathNLP:
     """The path-retiming NLP of a grid structure, built once (bounded cache).
 
     Decision variables (scaled by the parameter ``scale[0]`` so that they are O(1)): b at
     the nodes, then sigma_ddot at both ends of each linear-a interval, then the peak
     torque copies (min_peak_torque). Limits are bounds on the constraint rows (``lbg``,
     ``ubg``) and on b (the speed limit on constant-a grids), so they change without a rebuild.
+    ``keep`` (a ``Keep``) leaves out the limit rows it marks False (a screened NLP).
     """
-    key = (grid.key(), kind, flags, duration_row, tuple(sorted(ipopt.items())))
-    return PATH_NLPS.get(key, lambda: _build(grid, kind, flags, duration_row, ipopt))
+    key = (grid.key(), kind, flags, duration_row, tuple(sorted(ipopt.items())), keep_key(keep))
+    return PATH_NLPS.get(key, lambda: _build(grid, kind, flags, duration_row, ipopt, keep))

@@ -100,6 +100,8 @@ class Transcription:
         O(N), where the limits are torque, speed and acceleration on constant-a grids;
         IPOPT elsewhere), "ipopt", or "auto" (default): the pass, unless IPOPT settings
         (``max_iter``, ``tol``, ``ipopt``) are given, which ask for IPOPT.
+    screen : on path NLPs with many limit rows, IPOPT holds only those that may bind, and
+        the rest are checked after each solve (``path_method.SCREEN_ROWS``); False: every row.
     """
 
     grid_points: int = 200
@@ -110,6 +112,7 @@ class Transcription:
     tol: float = 1e-8
     ipopt: tuple[tuple[str, Any], ...] = ()
     min_time: str = "auto"
+    screen: bool = True
 
     def __post_init__(self) -> None:
         if self.min_time not in MIN_TIME_SOLVERS:

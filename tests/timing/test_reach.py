@@ -51,7 +51,8 @@ def model() -> Model:
 def method(model: Model, case: str, solver: str, kind: str = "min_time", **kw) -> T.PathMethod:
     path, lim, n, ramps = CASES[case]
     pb = T.TimingProblem(path, lim, T.Objective(kind), zero_end_accel=ramps, model=model, **kw)
-    m = T.PathMethod(pb, T.Transcription(grid_points=n, min_time=solver))
+    # IPOPT's reference is the whole NLP (the screened one is held to it in test_screening)
+    m = T.PathMethod(pb, T.Transcription(grid_points=n, min_time=solver, screen=solver != "ipopt"))
     m.prepare()
     return m
 
