@@ -81,9 +81,15 @@ def test_problem_runs_and_its_table_reproduces_itself(name: str, tmp_path: Path,
         from scipy.interpolate import CubicSpline
 
         s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(w, axis=0), axis=1))])
-        ref = CubicSpline(s / s[-1], w, bc_type="clamped")(np.linspace(0, 1, 200001))
-        d = [np.min(np.linalg.norm(ref - a, axis=1)) for a in alpha[::10]]
-        assert np.max(d) < 1e-5  # the dense reference's own spacing is ~1e-5 rad
+        spline = CubicSpline(s / s[-1], w, bc_type="clamped")
+        u = np.linspace(0, 1, 20001)
+        ref = spline(u)
+        d = []
+        for a in alpha[::10]:  # the nearest sample, then the nearest point between its neighbours
+            i = int(np.argmin(np.linalg.norm(ref - a, axis=1)))
+            fine = spline(np.linspace(u[max(i - 1, 0)], u[min(i + 1, len(u) - 1)], 20001))
+            d.append(np.min(np.linalg.norm(fine - a, axis=1)))
+        assert np.max(d) < 1e-8  # the local reference's own spacing is ~1e-8 rad
 
 
 def write(tmp_path: Path, text: str) -> Path:
