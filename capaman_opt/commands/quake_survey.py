@@ -148,9 +148,10 @@ def _clock(s: float | None) -> str:
 class ProgressLine:
     """The survey's progress on stderr: one updating line on a terminal, else a plain line every 5 s and at the end."""
 
-    def __init__(self, stream: TextIO = sys.stderr, every_s: float = 5.0) -> None:
-        self.stream, self.every, self.last = stream, every_s, -math.inf
-        self.tty = bool(getattr(stream, "isatty", lambda: False)())
+    def __init__(self, stream: TextIO | None = None, every_s: float = 5.0) -> None:
+        # sys.stderr as it is now (a default argument would keep the one of import time)
+        self.stream, self.every, self.last = stream or sys.stderr, every_s, -math.inf
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
         self.width = 0
 
     def __call__(self, p: sv.Progress) -> None:
