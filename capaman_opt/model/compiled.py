@@ -80,12 +80,24 @@ def _warn_once(message: str) -> None:
         log.warning(message)
 
 
-def library_key(fun: ca.Function, opt: str = "-O2", reverse: bool = False) -> tuple[str, str]:
-    """(key, C source) of a Function compiled at optimisation level ``opt``: what its library is named after.
+def library_key(fun: ca.Function, opt: str = "-O2", reverse: bool = False) -> str:
+    """The key a Function's library is named after, compiled at optimisation level ``opt``.
 
-    ``reverse`` puts its first reverse derivative (``adj1_<name>``) in the same library, where
-    CasADi's ``external`` finds it: the Function can then be differentiated (e.g. by ``nlpsol``).
+    It hashes the Function's serialised graph (a quarter of the time of generating its C, which
+    only a build needs: :func:`c_source`), ``reverse``, CasADi's version, the compiler and the flags.
     """
+    h = hashlib.sha256()
+    h.update(fun.serialize().encode())
+    for part in (f"reverse={bool(reverse)}", ca.__version__, _compiler_id(), " ".join(_flags(opt))):
+        h.update(b"\0")
+        h.update(part.encode())
+    return h.hexdigest()[:24]
+
+
+def c_source(fun: ca.Function, reverse: bool = False) -> str:
+    """The C source of a Function's library. ``reverse`` puts its first reverse derivative
+    (``adj1_<name>``) in the same library, where CasADi's ``external`` finds it: the Function
+    can then be differentiated (e.g. by ``nlpsol``)."""
     with tempfile.TemporaryDirectory() as tmp:
         name = f"{fun.name()}.c"
         cwd = os.getcwd()
@@ -100,12 +112,7 @@ def library_key(fun: ca.Function, opt: str = "-O2", reverse: bool = False) -> tu
                 fun.generate(name)
         finally:
             os.chdir(cwd)
-        source = (Path(tmp) / name).read_text()
-    h = hashlib.sha256()
-    for part in (source, ca.__version__, _compiler_id(), " ".join(_flags(opt))):
-        h.update(part.encode())
-        h.update(b"\0")
-    return h.hexdigest()[:24], source
+        return (Path(tmp) / name).read_text()
 
 
 def _flags(opt: str) -> tuple[str, ...]:
@@ -151,12 +158,12 @@ def compile_functions(funs: list, opts: list | None = None, reverse: list | None
     todo = []
     for i, (fun, opt, rev) in enumerate(zip(funs, opts, revs, strict=True)):
         try:
-            key, source = library_key(fun, opt, rev)
-            lib = cache_dir() / f"{fun.name()}_{key}.so"
+            lib = cache_dir() / f"{fun.name()}_{library_key(fun, opt, rev)}.so"
+            source = None if lib.is_file() else c_source(fun, rev)
             todo.append((i, fun, lib, source, opt))
         except (OSError, RuntimeError) as e:
             _warn_once(f"compiling the model failed ({str(e).strip().splitlines()[-1][:200]}); using CasADi's VM")
-    missing = [(lib, source, opt) for _, _, lib, source, opt in todo if not lib.is_file()]
+    missing = [(lib, source, opt) for _, _, lib, source, opt in todo if source is not None]
     errors = _build_all(missing)
     for i, fun, lib, _, _ in todo:
         if lib in errors:
@@ -215,8 +222,7 @@ def cached(fun: ca.Function, opt: str = "-O2", reverse: bool = False) -> ca.Func
     """The compiled Function if its library is already in the cache, else None (nothing is compiled)."""
     if not enabled():
         return None
-    key, _ = library_key(fun, opt, reverse)
-    lib = cache_dir() / f"{fun.name()}_{key}.so"
+    lib = cache_dir() / f"{fun.name()}_{library_key(fun, opt, reverse)}.so"
     return ca.external(fun.name(), str(lib)) if lib.is_file() else None
 
 
@@ -233,8 +239,7 @@ def compile_later(fun: ca.Function, opt: str = "-O2", reverse: bool = False) -> 
     """
     if not enabled():
         return False
-    key, source = library_key(fun, opt, reverse)
-    lib = cache_dir() / f"{fun.name()}_{key}.so"
+    lib = cache_dir() / f"{fun.name()}_{library_key(fun, opt, reverse)}.so"
     if lib.is_file():
         return False
     marker = cache_dir() / f".building-{lib.name}"
@@ -245,7 +250,7 @@ def compile_later(fun: ca.Function, opt: str = "-O2", reverse: bool = False) -> 
         marker.mkdir()  # atomic: a concurrent process that also wants this build backs off
     except OSError:
         return False
-    (marker / "f.c").write_text(source)
+    (marker / "f.c").write_text(c_source(fun, reverse))
     out = marker / lib.name
     cmd = " ".join(shlex.quote(str(a)) for a in [compiler(), *_flags(opt), "-o", out, marker / "f.c", "-lm"])
     script = f"{cmd} && mv -f {shlex.quote(str(out))} {shlex.quote(str(lib))}; rm -rf {shlex.quote(str(marker))}"
