@@ -32,10 +32,11 @@ from capaman_opt.commands.progress import ProgressLine  # noqa: F401 (re-exporte
 from capaman_opt.errors import InfeasibleError, SolverError
 from capaman_opt.io import export, problem_file
 from capaman_opt.io.timing_problem import from_problem
+from capaman_opt.plots import PNG
 from capaman_opt.timing import OBJECTIVE_UNITS as UNITS
 
 from . import out_dir
-from .prefork import Prefork
+from .prefork import Prefork, in_two
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -101,20 +102,26 @@ FIGURE_MODULES = ("matplotlib.figure", "matplotlib.backends.backend_agg", "capam
 
 
 def render_figures(res: timing.TimingResult, limits: Any, label: str) -> dict[str, bytes]:
-    """The two figures of a result as PNG bytes (``plots.timing``, at its DPI)."""
+    """The two figures of a result as PNG bytes (``plots.timing``, at its DPI), drawn side by side
+    in two processes."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
     from capaman_opt.plots import timing as timing_plots
 
-    figs = {"timing.png": timing_plots.timing_figure(res, limits, label),
-            "phase_plane.png": timing_plots.phase_figure(res, f"{label}: phase plane")}  # fmt: skip
-    out = {}
-    for name, fig in figs.items():
-        FigureCanvasAgg(fig)
-        buf = io.BytesIO()
-        fig.savefig(buf, format="png", dpi=timing_plots.DPI)
-        out[name] = buf.getvalue()
-    return out
+    def png(make: Any) -> Any:
+        def draw() -> bytes:
+            fig = make()
+            FigureCanvasAgg(fig)
+            buf = io.BytesIO()
+            fig.savefig(buf, dpi=timing_plots.DPI, **PNG)
+            return buf.getvalue()
+
+        return draw
+
+    return in_two({
+        "timing.png": png(lambda: timing_plots.timing_figure(res, limits, label)),
+        "phase_plane.png": png(lambda: timing_plots.phase_figure(res, f"{label}: phase plane")),
+    })  # fmt: skip
 
 
 def run(args: argparse.Namespace) -> int:

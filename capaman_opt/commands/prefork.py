@@ -174,3 +174,21 @@ def in_child(work: Callable[[], Any], what: str = "drawing the figures") -> Call
         return value
 
     return join
+
+
+def in_two(jobs: dict[str, Callable[[], Any]], what: str = "drawing the figures") -> dict[str, Any]:
+    """Run independent jobs in two processes: every second one in a child forked now (it has this
+    process's state; only the results are pickled back), the others here meanwhile.
+
+    Returns the results by name, in the order of ``jobs``. For work that would otherwise wait on
+    one core while the other idles (a verb's figures at its end). Without ``fork`` every job runs here.
+    """
+    names = list(jobs)
+    there = names[1::2]
+    join = in_child(lambda: {n: jobs[n]() for n in there}, what) if len(names) > 1 else (lambda: {})
+    here = {}
+    try:
+        here = {n: jobs[n]() for n in names[::2]}
+    finally:
+        got = join()  # reaped whatever happened here
+    return {n: here[n] if n in here else got[n] for n in names}

@@ -37,6 +37,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from capaman_opt.errors import CapamanError
+from capaman_opt.plots import PNG
 
 from . import out_dir, quake_survey
 from .prefork import Prefork, in_child
@@ -88,7 +89,7 @@ def _draw(figs: dict[str, Callable[[], Any]]) -> dict[str, bytes]:
     images = {}
     for fname, draw in figs.items():
         buf = io.BytesIO()
-        draw().savefig(buf, format="png", dpi=110)
+        draw().savefig(buf, dpi=110, **PNG)
         images[fname] = buf.getvalue()
     return images
 

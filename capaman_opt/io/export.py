@@ -24,6 +24,7 @@ import numpy as np
 
 from capaman_opt.errors import CapamanError
 from capaman_opt.model.model import Evaluation
+from capaman_opt.plots import PNG
 
 K = (1, 2, 3)
 # The columns of the model issue's contract, in order; more may follow.
@@ -154,7 +155,7 @@ def save_figure(path: Path, draw: Callable[[], Any]) -> None:
     fig = draw()
     try:
         with atomic_open(path, "wb") as fh:
-            fig.savefig(fh, format="png", dpi=110)
+            fig.savefig(fh, dpi=110, **PNG)
     finally:
         plt.close(fig)
 

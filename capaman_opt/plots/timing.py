@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from capaman_opt.limits import Limits
+from capaman_opt.plots import PNG
 from capaman_opt.timing import TimingResult
 
 if TYPE_CHECKING:  # matplotlib is imported when a figure is made (it takes a third of a second)
@@ -39,7 +40,7 @@ def save_png(path: Path, fig: Figure) -> None:
 
     FigureCanvasAgg(fig)
     with atomic_open(Path(path), "wb") as fh:
-        fig.savefig(fh, format="png", dpi=DPI)
+        fig.savefig(fh, dpi=DPI, **PNG)
 
 
 def timing_figure(result: TimingResult, limits: Limits | None = None, title: str = "") -> Figure:
