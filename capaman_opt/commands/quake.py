@@ -40,7 +40,7 @@ from capaman_opt.errors import CapamanError
 from capaman_opt.plots import PNG
 
 from . import out_dir, quake_survey
-from .prefork import Prefork, in_child
+from .prefork import Prefork, in_child, in_two
 from .progress import ProgressLine, ipopt_text
 from .quake_options import add_record_options, option_values
 
@@ -85,13 +85,17 @@ def _job(args: argparse.Namespace) -> runs.QuakeJob:
 
 
 def _draw(figs: dict[str, Callable[[], Any]]) -> dict[str, bytes]:
-    """Each figure drawn to PNG bytes (matplotlib Figures, no pyplot state to close)."""
-    images = {}
-    for fname, draw in figs.items():
-        buf = io.BytesIO()
-        draw().savefig(buf, dpi=110, **PNG)
-        images[fname] = buf.getvalue()
-    return images
+    """Each figure drawn to PNG bytes (matplotlib Figures, no pyplot state to close), in two processes."""
+
+    def png(make: Callable[[], Any]) -> Callable[[], bytes]:
+        def draw() -> bytes:
+            buf = io.BytesIO()
+            make().savefig(buf, dpi=110, **PNG)
+            return buf.getvalue()
+
+        return draw
+
+    return in_two({fname: png(make) for fname, make in figs.items()})
 
 
 def _save(d: Path, images: dict[str, bytes]) -> list[str]:
@@ -372,25 +376,17 @@ def run_fit(args: argparse.Namespace) -> int:
     from capaman_opt.plots import peer as peer_plots
     from capaman_opt.plots import quake as quake_plots
 
-    # Two figures drawn by a forked process, two here, then the table; all saved once drawn.
-    join = in_child(lambda: _draw({
+    # The figures drawn in two processes, then the table; all saved once drawn.
+    images = _draw({
         "tracking.png": lambda: quake_plots.tracking(target, ev, None, [], title),
         "spectra.png": lambda: quake_plots.spectra(target, ev, periods, title),
-    }))  # fmt: skip
-    try:
-        mine = _draw({
-            "torque_speed.png": lambda: quake_plots.torque_speed_ev(ev, res.checks, job.limits, target, title),
-            "parasitic_rotation.png": lambda: quake_plots.rotation_ev(ev, target, title),
-            **peer_plots.figures(target, job.peer, title),
-        })  # fmt: skip
-    except BaseException:
-        with contextlib.suppress(CapamanError):
-            join()
-        raise
-    theirs = join()
+        "torque_speed.png": lambda: quake_plots.torque_speed_ev(ev, res.checks, job.limits, target, title),
+        "parasitic_rotation.png": lambda: quake_plots.rotation_ev(ev, target, title),
+        **peer_plots.figures(target, job.peer, title),
+    })  # fmt: skip
     why = _fit_unfit(res, report)
     table = _fit_table(d, run, why, args.force)
-    figs = _save(d, {k: ({**theirs, **mine})[k] for k in FIT_FIGURES if k in {**theirs, **mine}})
+    figs = _save(d, {k: images[k] for k in FIT_FIGURES if k in images})
     report["files"] = ["report.json", *table, *figs]
     report["versions"] = export.versions()
     export.write_json(d / "report.json", report)

@@ -256,7 +256,8 @@ def _phase(r: _Run, sched) -> PhasePlane | None:
     sig = np.union1d(np.linspace(0.0, 1.0, 801), path.waypoint_sigma)
     coef = path_coefficients(r.pb.model, path, sig, rates=False)
     ini = r.initial
+    b_max = max_feasible_b(coef, r.pb.limits, iters=30)  # to 1e-9 relative: a figure's curve
     return PhasePlane(
         sig, sched.b_of_sigma(sig), ini.schedule.b_of_sigma(sig) if ini else np.full_like(sig, np.nan),
-        max_feasible_b(coef, r.pb.limits), path.waypoint_sigma, path.note,
+        b_max, path.waypoint_sigma, path.note,
     )  # fmt: skip

@@ -166,7 +166,7 @@ class PathMethod:
         if self._b_mvc is None:
             at = np.flatnonzero(self.pts.theta == 0)  # one per interval, in order
             coef = {k: self.coef[k][at] for k in ("g", "m", "c", "d1", "d2")}
-            b = max_feasible_b(coef, self.limits)
+            b = max_feasible_b(coef, self.limits, iters=32)  # within 1.1e-10 below the curve: the 1e-9 covers it
             self._b_mvc = np.where(b >= 0, b * (1 + 1e-9) + 1e-12, np.inf)
         return self._b_mvc
 

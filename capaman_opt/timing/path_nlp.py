@@ -231,8 +231,8 @@ class PathNLP:
 class _Builder:
     """Symbols and rows of one path NLP, built family by family."""
 
-    def __init__(self, grid: Grid, kind: str, flags: frozenset, keep: Keep | None = None) -> None:
-        self.grid, self.kind, self.flags, self.keep = grid, kind, flags, keep
+    def __init__(self, grid: Grid, kind: str, flags: frozenset) -> None:
+        self.grid, self.kind, self.flags = grid, kind, flags
         n = grid.n
         self.pts = constraint_points(grid)
         P = self.pts.n
@@ -254,8 +254,8 @@ class _Builder:
         self.plist = [self.h, self.scale] + [ca.vec(self.par[nm]) for nm in self.names]
         self.a_p, self.b_p, self.parts = _ab_expr(self.pts, self.b, self.aL, self.aR, self.h)
         self.tau = self.par["M"] * self._rep(self.a_p) + self.par["C"] * self._rep(self.b_p) + self.par["G"]
-        self.rows = nlp.Rows()
-        self.selected: dict[str, np.ndarray] = {}  # screened family -> its kept rows in the whole layout
+        # family -> (expression, point of each row): (points, 3) per crank, or a vector
+        self.families: dict[str, tuple[ca.SX, np.ndarray | None]] = {}
 
     @staticmethod
     def _rep(v: ca.SX) -> ca.SX:
@@ -265,18 +265,25 @@ class _Builder:
         """A limit family at the constraint points (P x 3, only the family's points kept), or a vector."""
         if expr.size1() == self.pts.n and expr.size2() == 3:
             idx = row_points(self.grid, self.pts, family)
-            sub = expr[[int(i) for i in idx], :]
-            if self.keep is None or family not in self.keep:
-                self.rows.add(family, sub, points=idx)
-                return
-            # Screened: the kept rows of the crank-major layout, each explained by its own crank and point.
-            sel = np.flatnonzero(np.asarray(self.keep[family], bool).ravel(order="F"))
-            self.selected[family] = sel
-            crank, point = sel // len(idx) + 1, idx[sel % len(idx)]
-            self.rows.add(family, ca.vec(sub)[[int(i) for i in sel]],
-                          explainer=lambda j: nlp.RowInfo(family, int(crank[j]), int(point[j])))  # fmt: skip
+            self.families[family] = (expr[[int(i) for i in idx], :], idx)
         else:
-            self.rows.add(family, expr, points=points)
+            self.families[family] = (expr, points)
+
+    def rows(self, keep: Keep | None = None) -> tuple[nlp.Rows, dict[str, np.ndarray]]:
+        """The rows of every family, those ``keep`` marks False left out; and, for each screened
+        family, the indices of its kept rows in its whole (crank-major) layout."""
+        rows, selected = nlp.Rows(), {}
+        for family, (expr, idx) in self.families.items():
+            if keep is None or family not in keep:
+                rows.add(family, expr, points=idx)
+                continue
+            # Screened: the kept rows of the crank-major layout, each explained by its own crank and point.
+            sel = np.flatnonzero(np.asarray(keep[family], bool).ravel(order="F"))
+            selected[family] = sel
+            crank, point = sel // len(idx) + 1, idx[sel % len(idx)]
+            rows.add(family, ca.vec(expr)[[int(i) for i in sel]],
+                     explainer=lambda j, f=family, c=crank, q=point: nlp.RowInfo(f, int(c[j]), int(q[j])))  # fmt: skip
+        return rows, selected
 
     def sigma_dot(self) -> ca.SX:
         """sigma_dot at the points, never differentiating sqrt at 0 (b = 0 at stops exactly)."""
@@ -398,26 +405,43 @@ def derivatives(x: ca.SX, p: ca.SX, f: ca.SX, rows: nlp.Rows, linear_f: bool) ->
     }
 
 
-def _builder(grid: Grid, kind: str, flags: frozenset, duration_row: bool, keep: Keep | None) -> tuple:
-    """The builder with every row family, the variables, parameters and objective."""
-    bld = _Builder(grid, kind, flags, keep)
-    bld.limit_rows()
-    bld.structure_rows()
-    dt = _interval_times(grid, bld.b, bld.aL, bld.aR, bld.h)
-    T = ca.sum1(dt)
-    if duration_row:
-        bld.add("duration", T)
-    f = bld.objective(T, dt)
-    return bld, ca.vertcat(*bld.xs), ca.vertcat(*bld.plist), f
+@dataclass
+class _Structure:
+    """The symbols of one structure: builder (every row family), variables, parameters, objective."""
+
+    bld: _Builder
+    x: ca.SX
+    p: ca.SX
+    f: ca.SX
+
+
+def _structure(grid: Grid, kind: str, flags: frozenset, duration_row: bool) -> _Structure:
+    """The symbols of a structure, built once (bounded cache): its NLPs, screened or whole, and its
+    ``RowValues`` select their rows from them."""
+
+    def build() -> _Structure:
+        bld = _Builder(grid, kind, flags)
+        bld.limit_rows()
+        bld.structure_rows()
+        dt = _interval_times(grid, bld.b, bld.aL, bld.aR, bld.h)
+        T = ca.sum1(dt)
+        if duration_row:
+            bld.add("duration", T)
+        f = bld.objective(T, dt)
+        return _Structure(bld, ca.vertcat(*bld.xs), ca.vertcat(*bld.plist), f)
+
+    return PATH_NLPS.get(("symbols", grid.key(), kind, flags, duration_row), build)
 
 
 def _build(grid: Grid, kind: str, flags: frozenset, duration_row: bool, ipopt: dict, keep: Keep | None) -> PathNLP:
-    bld, x, p, f = _builder(grid, kind, flags, duration_row, keep)
-    solver = nlp.NLP("timing", x, f, p, bld.rows, ipopt, derivatives(x, p, f, bld.rows, kind == "min_peak_torque"))
+    st = _structure(grid, kind, flags, duration_row)
+    bld, x, p, f = st.bld, st.x, st.p, st.f
+    rows, selected = bld.rows(keep)
+    solver = nlp.NLP("timing", x, f, p, rows, ipopt, derivatives(x, p, f, rows, kind == "min_peak_torque"))
     linear = bool(np.any(grid.types == LINEAR))
     energy = kind in ("min_torque_squared", "weighted")
-    return PathNLP(solver, bld.names, bld.ilin, speed_bound=not linear, energy=energy, kept=bld.rows.n,
-                   selected=bld.selected)  # fmt: skip
+    return PathNLP(solver, bld.names, bld.ilin, speed_bound=not linear, energy=energy, kept=rows.n,
+                   selected=selected)  # fmt: skip
 
 
 @dataclass
@@ -449,11 +473,12 @@ def row_values(grid: Grid, kind: str, flags: frozenset, duration_row: bool) -> R
     """The ``RowValues`` of a structure, built once (bounded cache)."""
 
     def build() -> RowValues:
-        bld, x, p, _ = _builder(grid, kind, flags, duration_row, None)
+        st = _structure(grid, kind, flags, duration_row)
+        rows, _ = st.bld.rows()
         linear = bool(np.any(grid.types == LINEAR))
-        layout = PathNLP(Layout(int(x.numel()), bld.rows), bld.names, bld.ilin, speed_bound=not linear,
-                         energy=kind in ("min_torque_squared", "weighted"), kept=bld.rows.n)  # fmt: skip
-        return RowValues(ca.Function("timing_rows", [x, p], [bld.rows.g()]), bld.rows, layout)
+        layout = PathNLP(Layout(int(st.x.numel()), rows), st.bld.names, st.bld.ilin, speed_bound=not linear,
+                         energy=kind in ("min_torque_squared", "weighted"), kept=rows.n)  # fmt: skip
+        return RowValues(ca.Function("timing_rows", [st.x, st.p], [rows.g()]), rows, layout)
 
     return PATH_NLPS.get(("rows", grid.key(), kind, flags, duration_row), build)
 

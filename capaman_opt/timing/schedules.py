@@ -231,14 +231,38 @@ class GridSchedule(PathSchedule):
             i = np.where(at_node & (np.asarray(side) < 0), i - 1, i)
         return np.clip(i, 0, self.grid.n - 1)
 
+    def _partial_time_and_rate(self, i: np.ndarray, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``partial_time`` and its derivative in theta (of the same Gauss rule: Newton's slope)."""
+        s, w = gauss01(NQ_TIME)
+        th = theta[:, None] * s[None, :]
+        h = self.grid.h[i][:, None]
+        aL, aR = self.aL[i][:, None], self.aR[i][:, None]
+        bq = np.maximum(self.b[i][:, None] + h * th * (2 - th) * aL + h * th**2 * aR, 1e-300)
+        db = h * (2 - 2 * th) * aL + 2 * h * th * aR  # d b / d u at u = theta s
+        inv = w / np.sqrt(bq)
+        t = self.grid.h[i] * theta * np.sum(inv, axis=1)
+        rate = self.grid.h[i] * np.sum(inv * (1 - 0.5 * th * db / bq), axis=1)
+        return t, rate
+
     def _invert_linear(self, i: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        """theta on linear-a intervals from the time into them, by bisection (monotone in theta)."""
+        """theta on linear-a intervals from the time into them: Newton on the Gauss rule, kept in a
+        bracket that shrinks at every step (bisection where a step would leave it). The time is
+        monotone in theta; a handful of steps reach the double precision the bisection took 52 for."""
         lo, hi = np.zeros(i.size), np.ones(i.size)
-        for _ in range(52):
-            mid = (lo + hi) / 2
-            below = self.partial_time(i, mid) < tau
-            lo, hi = np.where(below, mid, lo), np.where(below, hi, mid)
-        return (lo + hi) / 2
+        theta = np.clip(tau / np.maximum(self.dt[i], 1e-300), 0.0, 1.0)
+        for _ in range(60):
+            t, rate = self._partial_time_and_rate(i, theta)
+            below = t < tau
+            lo, hi = np.where(below, theta, lo), np.where(below, hi, theta)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                step = theta - (t - tau) / rate
+            inside = np.isfinite(step) & (step >= lo) & (step <= hi)
+            new = np.where(inside, step, (lo + hi) / 2)
+            moved = float(np.max(np.abs(new - theta), initial=0.0))
+            theta = new
+            if moved <= 1e-15:
+                break
+        return theta
 
     def state(self, t: np.ndarray, side: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
         """sigma, sigma_dot, sigma_ddot, sigma_dddot at times t (s), and the interval of each."""

@@ -202,7 +202,7 @@ def test_which_solver_min_time_takes(model: Model) -> None:
 )
 def test_the_nlps_own_derivatives_are_casadis(model: Model, kind: str, lim: Limits, ramps: bool) -> None:
     """The Jacobian and the Hessian of the Lagrangian given to nlpsol (only nonlinear rows in the
-    Hessian) against CasADi's of the whole NLP, at a random point."""
+    Hessian) against CasADi's of the same rows, at a random point, whole and screened."""
     pb = T.TimingProblem(T.SplinePath(SPLINE), lim, T.Objective(kind), max_duration=2.0, zero_end_accel=ramps,
                          model=model)  # fmt: skip
     grid = T.make_grid(pb.path, 24, pb.ramps, linear=pb.linear_accel)
@@ -213,12 +213,27 @@ def test_the_nlps_own_derivatives_are_casadis(model: Model, kind: str, lim: Limi
     bld.add("duration", ca.sum1(dt))
     f = bld.objective(ca.sum1(dt), dt)
     x, p = ca.vertcat(*bld.xs), ca.vertcat(*bld.plist)
-    mine = path_nlp.derivatives(x, p, f, bld.rows, kind == "min_peak_torque")
-    g = bld.rows.g()
+    # Screened (half of each limit family's rows left out at random) as well as whole.
+    rng = np.random.default_rng(1)
+    keep = {fam: rng.random((e.size1(), 3)) < 0.5 for fam, (e, _) in bld.families.items() if fam in path_nlp.SCREENED}
+    whole, screened = bld.rows()[0], bld.rows(keep)[0]
+    for rows in (whole, screened):
+        _same_derivatives(x, p, f, rows, kind, rng)
+    # Each screened row is the whole NLP's row of the family, crank and point it says it is.
+    xv, pv = rng.uniform(0.5, 2.0, x.numel()), rng.uniform(0.5, 2.0, p.numel())
+    gw, gs = (np.array(ca.Function("g", [x, p], [r.g()])(xv, pv)).ravel() for r in (whole, screened))
+    at = {(i.family, i.crank, i.point): gw[k] for k in range(whole.n) for i in [whole.explain(k)]}
+    for k in range(screened.n):
+        i = screened.explain(k)
+        assert gs[k] == at[(i.family, i.crank, i.point)]
+
+
+def _same_derivatives(x, p, f, rows, kind: str, rng) -> None:
+    mine = path_nlp.derivatives(x, p, f, rows, kind == "min_peak_torque")
+    g = rows.g()
     lam_f, lam_g = ca.SX.sym("lf"), ca.SX.sym("lg", g.numel())
     ref_jac = ca.Function("j", [x, p], [ca.jacobian(g, x)])
     ref_hess = ca.Function("h", [x, p, lam_f, lam_g], [ca.triu(ca.hessian(lam_f * f + ca.dot(lam_g, g), x)[0])])
-    rng = np.random.default_rng(1)
     xv, pv = rng.uniform(0.5, 2.0, x.numel()), rng.uniform(0.5, 2.0, p.numel())
     lv = rng.normal(size=g.numel())
     np.testing.assert_allclose(np.array(mine["jac_g"](xv, pv)[1]), np.array(ref_jac(xv, pv)), rtol=1e-12, atol=1e-12)
