@@ -37,6 +37,7 @@ import numpy as np
 from capaman_opt import timing as T
 from capaman_opt.limits import Limits
 from capaman_opt.model.model import Model
+from capaman_opt.timing.cache import PATH_NLPS
 
 DEG = math.pi / 180
 PATH = np.radians([[60, 60, 60], [120, 120, 120], [60, 60, 60]])
@@ -174,6 +175,33 @@ def _optimise_wall(name: str, repeats: int) -> float:
     return best
 
 
+def _screening(print_line: Callable[[str], None], repeats: int) -> None:
+    """The shipped all-limits spline solved in this process on screened NLPs and on the whole NLP, side by side."""
+    import dataclasses
+
+    from capaman_opt.io import problem_file
+    from capaman_opt.io.timing_problem import from_problem
+
+    root = Path(__file__).resolve().parents[2]
+    pb, tr = from_problem(problem_file.load(root / "problems" / "spline_all_limits.toml"))
+    out = {}
+    for screen in (True, False):
+        best, res = math.inf, None
+        for _ in range(repeats):
+            PATH_NLPS.clear()  # every run builds its NLPs, as a fresh process does
+            t0 = time.perf_counter()
+            res = T.solve(pb, dataclasses.replace(tr, screen=screen))
+            best = min(best, time.perf_counter() - t0)
+        out[screen] = (best, res)
+    (ts, rs), (tw, rw) = out[True], out[False]
+    print_line(
+        f"timing: problems/spline_all_limits.toml in one process (NLPs built each run): screened NLPs {ts:.2f} s "
+        f"({rs.stats.get('rows_solved')} of {rw.stats.get('rows_solved')} rows, rounds "
+        f"{rs.stats.get('screen_rounds')}) "
+        f"vs the whole NLP {tw:.2f} s (ratio {ts / tw:.2f}); least time {rs.duration:.7f} vs {rw.duration:.7f} s"
+    )
+
+
 def _targets(print_line: Callable[[str], None], keep: dict, topp: dict | None, quick: bool) -> None:
     """Each target of the timing work beside its anchor (ratio < 1: ours faster)."""
     n = max(k[0] for k in keep)
@@ -230,4 +258,5 @@ def run(print_line: Callable[[str], None] = print, quick: bool = False) -> None:
         f"torque {o_tau:+.3f} %, speed {o_v:+.3f} % vs the limits"
     )
     topp = _toppra(print_line, model, ours.duration)
+    _screening(print_line, 1 if quick else 3)
     _targets(print_line, keep, topp, quick)
