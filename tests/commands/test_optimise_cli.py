@@ -272,3 +272,24 @@ def test_prefork_runs_its_job_in_the_child_and_says_its_error(monkeypatch, fork:
     if child is not None:
         with pytest.raises(ChildProcessError):
             os.waitpid(child, os.WNOHANG)  # reaped already
+
+
+def test_solver_screen_false_solves_the_whole_nlp(tmp_path: Path) -> None:
+    text = (ROOT / "problems" / "spline_all_limits.toml").read_text()
+    recs = {}
+    for screen in ("true", "false"):
+        p = tmp_path / f"spline_{screen}.toml"
+        p.write_text(text + f"\n[solver]\nscreen = {screen}\n")
+        assert cli.main(["optimise", str(p), "--out", str(tmp_path / screen)]) == 0
+        recs[screen] = json.loads((tmp_path / screen / "crank_table.json").read_text())
+    screened, whole = recs["true"]["solver"], recs["false"]["solver"]
+    assert "screen_rounds" in screened and "screen_rounds" not in whole
+    assert screened["rows_solved"] < whole["rows_solved"]
+    assert recs["true"]["duration_s"] == pytest.approx(recs["false"]["duration_s"], rel=1e-5)
+
+
+def test_solver_screen_refuses_a_non_boolean(tmp_path: Path, capsys) -> None:
+    p = write(tmp_path, VERTICAL.format(kind="min_time", timing="") + '[solver]\nscreen = "no"\n')
+    assert cli.main(["optimise", str(p), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert str(p) in err and "screen" in err
