@@ -17,6 +17,7 @@ from capaman_opt.nlp import RowInfo
 from capaman_opt.timing import path_pass
 from capaman_opt.timing.coefficients import max_feasible_b, path_coefficients
 from capaman_opt.timing.constraints import (
+    FAMILY_KIND,
     FAMILY_WORDS,
     LIMIT_KEYS,
     PEAK_FAMILIES,
@@ -253,17 +254,9 @@ class PathMethod:
         """Whether the NLPs of this grid are screened (see ``SCREEN_ROWS``)."""
         if kind == "min_peak_torque" or not self.tr.screen:
             return False
-        n_limit = sum(3 * row_points(self.grid, self.pts, f).size for f in SCREENED if f in self._families())
+        kinds = self.flags | {"torque"}  # the torque rows are always there
+        n_limit = sum(3 * row_points(self.grid, self.pts, f).size for f in SCREENED if FAMILY_KIND[f] in kinds)
         return n_limit > SCREEN_ROWS
-
-    def _families(self) -> set[str]:
-        fams = {"torque"}
-        for flag, names in (("speed", ["speed"]), ("accel", ["accel"]),
-                            ("torque_speed", ["torque_speed_pos", "torque_speed_neg"]),
-                            ("jerk", ["jerk"]), ("torque_rate", ["torque_rate"])):  # fmt: skip
-            if flag in self.flags:
-                fams.update(names)
-        return fams
 
     @staticmethod
     def _ratios(rv: RowValues, g: np.ndarray, lbg: np.ndarray, ubg: np.ndarray) -> dict:

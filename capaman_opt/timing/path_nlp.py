@@ -19,11 +19,12 @@ import numpy as np
 
 from capaman_opt import nlp
 from capaman_opt.timing.cache import PATH_NLPS
+from capaman_opt.timing.constraints import FAMILY_KIND
 from capaman_opt.timing.schedules import CONST, LINEAR, NQ_TIME, RAMP_IN, RAMP_OUT, Grid, gauss01
 
 NQ_TAU = 3  # Gauss points for the torque-squared integral on every interval
-# Limit families whose rows a screened NLP may leave out (``Keep``); structure rows are always in.
-SCREENED = ("torque", "speed", "accel", "torque_speed_pos", "torque_speed_neg", "jerk", "torque_rate")
+# The limit families: a screened NLP may leave out their rows (``Keep``); structure rows are always in.
+SCREENED = tuple(FAMILY_KIND)
 PARAM_KEYS = {"G": "g", "M": "m", "C": "c", "D1": "d1", "D2": "d2", "D3": "d3", "dG": "dg", "dM": "dm", "dC": "dc"}
 
 
@@ -206,7 +207,6 @@ class PathNLP:
     ilin : linear-a intervals (they have sigma_ddot variables).
     speed_bound : the speed limit at the nodes is a bound on b (constant-a grids).
     energy : the parameters include the torque-squared Gauss points' data.
-    kept : its number of rows (fewer than the structure's when screened).
     selected : screened family -> the indices of its rows in the family's whole (crank-major) layout.
     """
 
@@ -215,7 +215,6 @@ class PathNLP:
     ilin: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
     speed_bound: bool = False
     energy: bool = False
-    kept: int = 0
     selected: dict = field(default_factory=dict)
 
     def index_in(self, rows: nlp.Rows) -> np.ndarray:
@@ -440,8 +439,7 @@ def _build(grid: Grid, kind: str, flags: frozenset, duration_row: bool, ipopt: d
     solver = nlp.NLP("timing", x, f, p, rows, ipopt, derivatives(x, p, f, rows, kind == "min_peak_torque"))
     linear = bool(np.any(grid.types == LINEAR))
     energy = kind in ("min_torque_squared", "weighted")
-    return PathNLP(solver, bld.names, bld.ilin, speed_bound=not linear, energy=energy, kept=rows.n,
-                   selected=selected)  # fmt: skip
+    return PathNLP(solver, bld.names, bld.ilin, speed_bound=not linear, energy=energy, selected=selected)
 
 
 @dataclass
@@ -477,7 +475,7 @@ def row_values(grid: Grid, kind: str, flags: frozenset, duration_row: bool) -> R
         rows, _ = st.bld.rows()
         linear = bool(np.any(grid.types == LINEAR))
         layout = PathNLP(Layout(int(st.x.numel()), rows), st.bld.names, st.bld.ilin, speed_bound=not linear,
-                         energy=kind in ("min_torque_squared", "weighted"), kept=rows.n)  # fmt: skip
+                         energy=kind in ("min_torque_squared", "weighted"))  # fmt: skip
         return RowValues(ca.Function("timing_rows", [st.x, st.p], [rows.g()]), rows, layout)
 
     return PATH_NLPS.get(("rows", grid.key(), kind, flags, duration_row), build)

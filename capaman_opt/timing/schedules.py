@@ -202,11 +202,7 @@ class GridSchedule(PathSchedule):
 
     def partial_time(self, i: np.ndarray, theta: np.ndarray) -> np.ndarray:
         """Time from node i to fraction theta of LINEAR interval i (the NLP's Gauss rule on [0, theta])."""
-        s, w = gauss01(NQ_TIME)
-        th = theta[:, None] * s[None, :]
-        h = self.grid.h[i][:, None]
-        bq = self.b[i][:, None] + h * th * (2 - th) * self.aL[i][:, None] + h * th**2 * self.aR[i][:, None]
-        return self.grid.h[i] * theta * np.sum(w / np.sqrt(np.maximum(bq, 1e-300)), axis=1)
+        return self._partial_time_and_rate(i, theta)[0]
 
     def _interval_times(self) -> np.ndarray:
         g, b = self.grid, self.b
