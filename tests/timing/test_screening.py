@@ -20,7 +20,7 @@ ALL = Limits(
     torque=1.2, speed=250 * DEG, accel=4000 * DEG, stall_torque=1.6, no_load_speed=420 * DEG, torque_rate=60.0,
     jerk=2e5 * DEG, alpha_min=45 * DEG, alpha_max=135 * DEG, stroke=0.04, cone=20 * DEG,
 )  # fmt: skip
-TOL = 2e-3  # the dense check's own tolerance on limits between grid points (as in test_timing)
+TOL = 1e-3  # the package's limit tolerance (0.1 %), as in test_timing
 
 
 @pytest.fixture(scope="module")
