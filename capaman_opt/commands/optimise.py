@@ -22,7 +22,6 @@ output says why (the least feasible duration and the limits that bind at it).
 from __future__ import annotations
 
 import argparse
-import io
 import sys
 from pathlib import Path
 from typing import Any
@@ -32,7 +31,7 @@ from capaman_opt.commands.progress import ProgressLine  # noqa: F401 (re-exporte
 from capaman_opt.errors import InfeasibleError, SolverError
 from capaman_opt.io import export, problem_file
 from capaman_opt.io.timing_problem import from_problem
-from capaman_opt.plots import PNG
+from capaman_opt.plots import png_bytes
 from capaman_opt.timing import OBJECTIVE_UNITS as UNITS
 
 from . import out_dir
@@ -104,23 +103,11 @@ FIGURE_MODULES = ("matplotlib.figure", "matplotlib.backends.backend_agg", "capam
 def render_figures(res: timing.TimingResult, limits: Any, label: str) -> dict[str, bytes]:
     """The two figures of a result as PNG bytes (``plots.timing``, at its DPI), drawn side by side
     in two processes."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-
     from capaman_opt.plots import timing as timing_plots
 
-    def png(make: Any) -> Any:
-        def draw() -> bytes:
-            fig = make()
-            FigureCanvasAgg(fig)
-            buf = io.BytesIO()
-            fig.savefig(buf, dpi=timing_plots.DPI, **PNG)
-            return buf.getvalue()
-
-        return draw
-
     return in_two({
-        "timing.png": png(lambda: timing_plots.timing_figure(res, limits, label)),
-        "phase_plane.png": png(lambda: timing_plots.phase_figure(res, f"{label}: phase plane")),
+        "timing.png": lambda: png_bytes(timing_plots.timing_figure(res, limits, label), timing_plots.DPI),
+        "phase_plane.png": lambda: png_bytes(timing_plots.phase_figure(res, f"{label}: phase plane"), timing_plots.DPI),
     })  # fmt: skip
 
 

@@ -27,7 +27,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import importlib
-import io
 import math
 import sys
 import threading
@@ -37,7 +36,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from capaman_opt.errors import CapamanError
-from capaman_opt.plots import PNG
+from capaman_opt.plots import png_bytes
 
 from . import out_dir, quake_survey
 from .prefork import Prefork, in_child, in_two
@@ -86,16 +85,7 @@ def _job(args: argparse.Namespace) -> runs.QuakeJob:
 
 def _draw(figs: dict[str, Callable[[], Any]]) -> dict[str, bytes]:
     """Each figure drawn to PNG bytes (matplotlib Figures, no pyplot state to close), in two processes."""
-
-    def png(make: Callable[[], Any]) -> Callable[[], bytes]:
-        def draw() -> bytes:
-            buf = io.BytesIO()
-            make().savefig(buf, dpi=110, **PNG)
-            return buf.getvalue()
-
-        return draw
-
-    return in_two({fname: png(make) for fname, make in figs.items()})
+    return in_two({fname: (lambda make=make: png_bytes(make(), 110)) for fname, make in figs.items()})
 
 
 def _save(d: Path, images: dict[str, bytes]) -> list[str]:
