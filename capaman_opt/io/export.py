@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import orjson
 
 from capaman_opt.errors import CapamanError
 from capaman_opt.model.model import Evaluation
@@ -100,7 +101,7 @@ def atomic_open(path: Path, mode: str = "w") -> Iterator[io.IOBase]:
 
 
 def write_csv(path: Path, columns: dict[str, np.ndarray], blank_nan: tuple[str, ...] = ()) -> None:
-    """Write named columns as CSV, 17 significant digits (float64 round trip).
+    """Write named columns as CSV, each value's shortest decimal that reads back to the same float64.
 
     Parameters
     ----------
@@ -118,8 +119,8 @@ def write_csv(path: Path, columns: dict[str, np.ndarray], blank_nan: tuple[str, 
     if bad.any():
         i, j = np.argwhere(bad)[0]
         raise CapamanError(f"refusing to export a non-finite value: column {names[j]}, row {i + 1}")
-    with atomic_open(path) as fh:
-        fh.write(",".join(names) + "\n")
+    with atomic_open(path, "wb") as fh:
+        fh.write((",".join(names) + "\n").encode())
         for start in range(0, len(data), _CSV_CHUNK_ROWS):
             fh.write(_csv_rows(data[start : start + _CSV_CHUNK_ROWS]))
 
@@ -127,15 +128,21 @@ def write_csv(path: Path, columns: dict[str, np.ndarray], blank_nan: tuple[str, 
 _CSV_CHUNK_ROWS = 4096  # rows formatted per write: bounded memory on long tables, few write calls
 
 
-def _csv_rows(block: np.ndarray) -> str:
-    """CSV lines of a (n, m) block: ``repr`` of each float (shortest round-trip form), NaN as an empty field.
+def _csv_rows(block: np.ndarray) -> bytes:
+    """CSV lines of a (n, m) float64 block: each value's shortest round-trip decimal, NaN as an empty field.
 
-    ``map(repr, ...)`` over Python floats is twice as fast as a per-value expression, and gives the
-    same text. Only the blank-NaN columns can hold a NaN here (``write_csv`` refused the others), and
-    no finite value's repr contains ``nan``, so blanking the text is the same as blanking the values.
+    orjson formats the block (Ryu's shortest round trip, as ``repr`` but in 0.05 us a value instead
+    of 0.8 us: a 1 kHz table of a 40 s record has 1.6 M values); its ``[[a,b],[c,d]]`` becomes
+    ``a,b\nc,d\n``. The text of a value may differ from ``repr``'s (``1e-7`` for ``1e-07``,
+    ``0.000025`` for ``2.5e-05``): it reads back to the same float. NaN comes out as ``null``: only
+    the blank-NaN columns can hold one here (``write_csv`` refused the others), and no number's
+    text contains ``null``, so blanking the text is the same as blanking the values.
     """
-    text = "".join([",".join(map(repr, row)) + "\n" for row in block.tolist()])
-    return text.replace("nan", "") if "nan" in text else text
+    if block.size == 0:
+        return b"\n" * block.shape[0]
+    text = orjson.dumps(np.ascontiguousarray(block, dtype=np.float64), option=orjson.OPT_SERIALIZE_NUMPY)
+    body = text[2:-2].replace(b"],[", b"\n") + b"\n"
+    return body.replace(b"null", b"") if b"null" in body else body
 
 
 def write_json(path: Path, obj: Any) -> None:

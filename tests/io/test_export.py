@@ -1,8 +1,9 @@
 """``io.export.write_csv``: the text of a crank table, value by value.
 
-The reference is written here independently: each value as Python's ``repr`` of the float
-(the shortest text that reads back to the same float64), NaN blank only in the columns named
-for it, anything else non-finite refused.
+The reference is written here independently: each value's significant digits are those of
+Python's ``repr`` of the float (the shortest digits that read back to the same float64; the
+notation, positional or exponent, may differ), each field reads back bit for bit, NaN is
+blank only in the columns named for it, anything else non-finite is refused.
 """
 
 from __future__ import annotations
@@ -18,11 +19,10 @@ from capaman_opt.errors import CapamanError
 from capaman_opt.io import export
 
 
-def _reference(columns: dict[str, np.ndarray]) -> str:
-    names = list(columns)
-    rows = zip(*(np.asarray(columns[n], float).tolist() for n in names), strict=True)
-    lines = [",".join(names)] + [",".join("" if math.isnan(v) else repr(v) for v in row) for row in rows]
-    return "\n".join(lines) + "\n"
+def _digits(text: str) -> str:
+    """The significant digits of a decimal's text: no sign, point, exponent, leading or trailing zeros."""
+    mantissa = text.lstrip("-").lower().split("e")[0].replace(".", "")
+    return mantissa.strip("0") or "0"
 
 
 def test_csv_text_is_the_shortest_round_trip_of_every_value(tmp_path: Path) -> None:
@@ -38,12 +38,18 @@ def test_csv_text_is_the_shortest_round_trip_of_every_value(tmp_path: Path) -> N
     }
     path = tmp_path / "t.csv"
     export.write_csv(path, cols, blank_nan=("t_record_s",))
-    assert path.read_text() == _reference(cols)
+    lines = path.read_text().split("\n")
+    assert lines[0] == ",".join(cols) and lines[-1] == "" and len(lines) == n + 2
     back = list(csv.DictReader(path.open()))
     assert len(back) == n
-    for k in ("a", "b"):
-        assert np.array_equal(np.array([float(r[k]) for r in back]), cols[k])  # float64 round trip, bit for bit
+    for k in ("t_s", "a", "b"):
+        text = [r[k] for r in back]
+        got = np.array([float(v) for v in text])
+        assert np.array_equal(got, cols[k]) and np.array_equal(np.signbit(got), np.signbit(cols[k]))  # bit for bit
+        assert [_digits(v) for v in text] == [_digits(repr(v)) for v in cols[k].tolist()]  # no digit more than needed
     assert [r["t_record_s"] == "" for r in back] == np.isnan(t_rec).tolist()
+    kept = ~np.isnan(t_rec)
+    assert np.array_equal(np.array([float(r["t_record_s"]) for r in back if r["t_record_s"]]), t_rec[kept])
 
 
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
