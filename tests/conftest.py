@@ -13,10 +13,12 @@ from pathlib import Path
 import pytest
 from testdata import RECORDS
 
-# Every test processes its records itself: a processed record cached on disk by an earlier
-# test (or run) must not stand in for the code under test. tests/io/test_processed.py turns
-# the cache on in a private folder to test it.
+# Every test processes its records and chooses its home poses itself: a processed record or a
+# home's rooms cached on disk by an earlier test (or run) must not stand in for the code under
+# test. tests/io/test_processed.py and tests/io/test_rooms.py turn the caches on in a private
+# folder to test them.
 os.environ["CAPAMAN_OPT_PROCESSED_CACHE"] = "0"
+os.environ["CAPAMAN_OPT_ROOMS_CACHE"] = "0"
 
 
 @pytest.fixture

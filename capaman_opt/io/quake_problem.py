@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from capaman_opt.errors import InputError
-from capaman_opt.io import problem_file, processed
+from capaman_opt.io import problem_file, processed, rooms
 from capaman_opt.io.problem_file import Problem, Section
 from capaman_opt.io.records import Record, read_peer_series, read_record
 from capaman_opt.model.model import Model
@@ -326,5 +326,5 @@ def read(opts: Options, problem: Problem | None = None) -> QuakeJob:
     q.check_home(kw, opts, model)
     return QuakeJob(
         name=name, records=records, model=model, limits=limits, limits_source=source, export_rate_hz=export_rate,
-        problem=as_dict, peer=peer_series(records), processed=processed.prepare, **kw,
+        problem=as_dict, peer=peer_series(records), processed=processed.prepare, home_resolver=rooms.resolve_home, **kw,
     )  # fmt: skip

@@ -147,6 +147,10 @@ class BoundedCache:
     def __contains__(self, key: Any) -> bool:
         return key in self._d
 
+    def items(self) -> list[tuple[Any, Any]]:
+        """The entries, least recently used first (a copy)."""
+        return list(self._d.items())
+
 
 class Model:
     """CasADi Functions of the CaPaMan model for one parameter set, built once.

@@ -201,6 +201,25 @@ def axis_rooms(model: Model, limits: Limits, rays: Sequence[Ray], *, ik_cond_max
     return np.array([cache.get(k, lambda: math.nan) for k in keys])
 
 
+def known_rooms(model: Model, limits: Limits, ik_cond_max: float = IK_COND_MAX) -> dict[Ray, float]:
+    """The rooms solved so far in this process for this model, limits and IK bound, by ray (m)."""
+    cache = _ROOMS.get(model)
+    if cache is None:
+        return {}
+    want = (limits, float(ik_cond_max))
+    return {k[2]: v for k, v in cache.items() if k[:2] == want and math.isfinite(v)}
+
+
+def add_rooms(model: Model, limits: Limits, rooms: dict[Ray, float], ik_cond_max: float = IK_COND_MAX) -> None:
+    """Rooms solved before (e.g. by an earlier run, read from a disk cache) for this model, limits
+    and IK bound: :func:`axis_rooms` takes them instead of solving their rays again."""
+    cache = _ROOMS.get(model)
+    if cache is None:
+        cache = _ROOMS[model] = BoundedCache(ROOM_CACHE_SIZE)
+    for ray, v in rooms.items():
+        cache.get((limits, float(ik_cond_max), ray), lambda v=v: float(v))
+
+
 def axis_room(
     model: Model,
     limits: Limits,

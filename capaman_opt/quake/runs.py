@@ -47,6 +47,7 @@ class QuakeJob:
     rate_hz, window, ramp, ik_cond_max : see ``to_platform``, ``prepare``, ``check``.
     allow_singular_home : accept a home at or beyond the alpha = 90 deg singularity (``home_from_alpha``).
     processed : ``ground.prepare`` or a cached twin of it (the io layer's ``io.processed.prepare``).
+    home_resolver : ``home.resolve_home`` or a twin that keeps the rooms on disk (``io.rooms.resolve_home``).
     search, tol : run the scale searches, their relative tolerance.
     model, limits, limits_source : the model, the limits and where they come from.
     export_rate_hz : rate of the exported crank table (Hz).
@@ -77,6 +78,7 @@ class QuakeJob:
     peer: dict = field(default_factory=dict)
     allow_singular_home: bool = False
     processed: Callable[..., RecordMotion] | None = None
+    home_resolver: Callable[..., HomeChoice] | None = None
 
     def prepare(self) -> tuple[RecordMotion, HomeChoice, PlatformTarget]:
         """Processed record, home pose and platform target on the solve grid."""
@@ -86,7 +88,8 @@ class QuakeJob:
 
     def home_of(self, motion: RecordMotion) -> HomeChoice:
         """The home pose for ``motion``: the user's, checked, or the default (``home.resolve_home``)."""
-        return resolve_home(motion, self.model, self.limits, self.home, self.ik_cond_max, self.allow_singular_home)
+        resolve = self.home_resolver or resolve_home
+        return resolve(motion, self.model, self.limits, self.home, self.ik_cond_max, self.allow_singular_home)
 
     def target(
         self, motion: RecordMotion, home: HomeChoice, rate_hz: float | None, ramp_level: int = 0

@@ -175,10 +175,11 @@ def test_a_check_chooses_the_home_once(model: Model, monkeypatch: pytest.MonkeyP
     from testdata import RECORDS
 
     from capaman_opt.io import quake_problem
+    from capaman_opt.quake import home
 
     chosen: list[int] = []
-    orig = runs.resolve_home
-    monkeypatch.setattr(runs, "resolve_home", lambda *a, **k: chosen.append(1) or orig(*a, **k))
+    orig = home.resolve_home  # what the job's home_resolver (io.rooms.resolve_home) calls
+    monkeypatch.setattr(home, "resolve_home", lambda *a, **k: chosen.append(1) or orig(*a, **k))
     job = quake_problem.read(quake_problem.Options(
         records=[str(RECORDS / "RSN6_IMPVALL.I_I-ELC180.AT2")], axes="x", length_scale="0.25", record_window="0,8",
     ))  # fmt: skip

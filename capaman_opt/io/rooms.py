@@ -1,0 +1,114 @@
+"""Home-pose rooms cached on disk: a check does not solve again the rays an earlier run solved.
+
+The default home (``quake.home.choose_home``) scores level poses by the room they leave
+along each mapped axis, one IK ray per pose, axis and sign: 0.15-0.25 s of every check.
+A room depends only on the robot's geometry, the limits, the IK bound and the ray, so
+:func:`resolve_home` keeps the rooms of every run in one file per (robot, limits, IK
+bound, whether the model is compiled), keyed also by the package version and the source
+of the modules that compute them, beside the compiled model libraries
+(``model.compiled.cache_dir()/rooms``; ``CAPAMAN_OPT_CACHE`` moves both).
+``CAPAMAN_OPT_ROOMS_CACHE=0`` turns it off. A file is written atomically and holds at
+most ``MAX_ROOMS`` rays; one that cannot be read is ignored and replaced.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import os
+import pickle
+from functools import cache
+from pathlib import Path
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from capaman_opt import __version__
+from capaman_opt import limits as limits_mod
+from capaman_opt.limits import Limits
+from capaman_opt.model import compiled, dynamics, kinematics, params
+from capaman_opt.model import model as model_mod
+from capaman_opt.model.compiled import cache_dir
+from capaman_opt.model.model import Model
+from capaman_opt.quake import defaults, home, target
+from capaman_opt.quake.defaults import IK_COND_MAX
+from capaman_opt.quake.ground import RecordMotion
+from capaman_opt.quake.home import HomeChoice, Ray
+
+MAX_ROOMS = 4096  # rays per file (~100 per set of axes and demand ratios): ~200 KB at most
+
+
+def enabled() -> bool:
+    """True unless ``CAPAMAN_OPT_ROOMS_CACHE`` is 0/false/off/no."""
+    return os.environ.get("CAPAMAN_OPT_ROOMS_CACHE", "1").strip().lower() not in ("0", "false", "off", "no")
+
+
+@cache
+def _code_key() -> str:
+    """The package and CasADi versions and the source of the modules a room depends on."""
+    h = hashlib.sha256(f"{__version__} {ca.__version__}".encode())
+    for mod in (home, defaults, target, limits_mod, model_mod, kinematics, dynamics, params, compiled):
+        h.update(Path(mod.__file__).read_bytes())
+    return h.hexdigest()
+
+
+def _canonical(obj: Any) -> Any:
+    """A value whose repr is the same in every process (sets sorted: their order follows string hashing)."""
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return (type(obj).__name__, *((f.name, _canonical(getattr(obj, f.name))) for f in dataclasses.fields(obj)))
+    if isinstance(obj, (set, frozenset)):
+        return tuple(sorted(repr(_canonical(v)) for v in obj))
+    if isinstance(obj, (tuple, list)):
+        return tuple(_canonical(v) for v in obj)
+    return obj
+
+
+def path_of(model: Model, limits: Limits, ik_cond_max: float) -> Path:
+    """The file of the rooms of this robot, limits and IK bound."""
+    h = hashlib.sha256(_code_key().encode())
+    h.update(repr(_canonical((model.robot, limits, float(ik_cond_max), bool(model.compiled)))).encode())
+    return cache_dir() / "rooms" / f"{h.hexdigest()}.pkl"
+
+
+def _load(path: Path) -> dict[Ray, float]:
+    try:
+        with open(path, "rb") as fh:
+            rooms = pickle.load(fh)
+    except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ImportError, TypeError, ValueError):
+        return {}
+    if not isinstance(rooms, dict) or not all(isinstance(k, Ray) for k in rooms):
+        return {}
+    return {k: float(v) for k, v in rooms.items() if np.isfinite(v)}
+
+
+def _store(path: Path, rooms: dict[Ray, float]) -> None:
+    """Write the file atomically (the newest ``MAX_ROOMS`` rays); a cache that cannot be written is no error."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        with open(tmp, "wb") as fh:
+            pickle.dump(dict(list(rooms.items())[-MAX_ROOMS:]), fh, protocol=pickle.HIGHEST_PROTOCOL)
+        os.replace(tmp, path)
+    except OSError:
+        pass
+
+
+def resolve_home(
+    motion: RecordMotion, model: Model, limits: Limits, home_alpha: np.ndarray | None,
+    ik_cond_max: float = IK_COND_MAX, allow_singular: bool = False,
+) -> HomeChoice:  # fmt: skip
+    """``quake.home.resolve_home``, with the rooms of earlier runs read from disk and the new ones written back.
+
+    Parameters and result as ``quake.home.resolve_home`` (a user's home solves no rays).
+    """
+    if home_alpha is not None or not enabled():
+        return home.resolve_home(motion, model, limits, home_alpha, ik_cond_max, allow_singular)
+    path = path_of(model, limits, ik_cond_max)
+    known = _load(path)
+    home.add_rooms(model, limits, known, ik_cond_max)
+    choice = home.resolve_home(motion, model, limits, None, ik_cond_max, allow_singular)
+    now = home.known_rooms(model, limits, ik_cond_max)
+    if now.keys() - known.keys():
+        _store(path, {**known, **now})
+    return choice
