@@ -159,7 +159,7 @@ def run_check(
     run = CheckRun(report, target, qc, table)
     if checked is not None:
         checked(run)
-    report.update(_searches(job, motion, home, IKBase.of(qc), progress, aside, feasible=qc.feasible))
+    report.update(_searches(job, motion, home, IKBase.of(qc), progress, aside, check=qc))
     return run
 
 
@@ -170,11 +170,12 @@ def _searches(
     base: IKBase | None = None,
     progress: Progress | None = None,
     aside: Aside | None = None,
-    feasible: bool = False,
+    check: QuakeCheck | None = None,
 ) -> dict:
     """Both scale searches; ``base`` the check's converged IK (the time-scale steps start from it);
-    ``aside`` (see ``run_check``) runs the time-scale search meanwhile; ``feasible``: the run's own
-    scales passed, so each search starts there."""
+    ``aside`` (see ``run_check``) runs the time-scale search meanwhile; ``check``: the run's own
+    check: when it passed, each search starts at the run's scales, with this check as its first step."""
+    feasible = check is not None and check.feasible
     out: dict = {}
     if not job.search:
         for k in ("max_length_scale", "min_time_scale"):
@@ -189,11 +190,11 @@ def _searches(
 
     def time_search(report: Progress | None) -> ScaleSearch:
         return min_time_scale(motion, job.model, job.limits, home, length_scale=L, reuse=base, progress=report,
-                              start=T if feasible else None, **kw)  # fmt: skip
+                              start=T if feasible else None, start_check=check, **kw)  # fmt: skip
 
     join = aside(lambda: time_search(None)) if aside is not None else None
     ml = max_length_scale(motion, job.model, job.limits, home, time_scale=job.time_rule, progress=progress,
-                          start=L0, **kw)  # fmt: skip
+                          start=L0, start_check=check, **kw)  # fmt: skip
     mt = join() if join is not None else time_search(progress)
     if join is not None and progress is not None:
         progress({"phase": mt.name, "final": True, "value": mt.value, "trials": len(mt.trials)})

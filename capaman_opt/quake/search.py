@@ -216,11 +216,14 @@ def _search(
     phi: Callable[[float], float] = lambda s: s,
     progress: Progress | None = None,
     start: float | None = None,
+    start_check: QuakeCheck | None = None,
 ) -> ScaleSearch:
     """Walk ``grid`` (easiest scale first) to the first infeasible scale, then shrink the bracket.
 
     ``start``: a scale expected feasible (the run's own, when its check passed): tried first, and
     when feasible the walk goes on from there (the grid's easier scales are not tried).
+    ``start_check``: the feasible check at ``start`` when it is known (the run's own): its margins
+    stand for that first step, which is then not evaluated again.
     ``none_feasible(scale, worst, trials)`` gives the reason when the first scale already fails.
     ``progress`` hears of every step: ``{"phase": name, "trial", "scale", "feasible", "bracket"}``
     (the (feasible, infeasible) bracket, low end first, once there is one).
@@ -233,7 +236,8 @@ def _search(
 
     last_good: _Trial | None = None
     if start is not None:
-        tr = feas(float(start))
+        known = start_check is not None and start_check.feasible
+        tr = _Trial(float(start), True, None, None, _margins(start_check)) if known else feas(float(start))
         trials.append(tr.to_dict())
         told(tr, None)
         if tr.ok:
@@ -280,6 +284,7 @@ def max_length_scale(
     reuse: IKBase | None = None,
     progress: Progress | None = None,
     start: float | None = None,
+    start_check: QuakeCheck | None = None,
 ) -> ScaleSearch:
     """The largest length scale at which the record is feasible.
 
@@ -291,7 +296,8 @@ def max_length_scale(
     record, the home pose and every compiled Function; ``reuse`` is a converged IK to
     start from where a step's positions are the same (see ``feasibility.check``);
     ``progress`` hears of every step (see ``_search``); ``start``: a length scale expected
-    feasible (the run's own), where the walk up begins.
+    feasible (the run's own), where the walk up begins; ``start_check``: the run's check there,
+    when it passed (not evaluated again).
 
     Returns
     -------
@@ -327,7 +333,8 @@ def max_length_scale(
     lo, hi = scale_range
     grid = lo * 10.0 ** np.arange(0, int(round(math.log10(hi / lo))) + 1)
     feas = feasibility(lambda L: Similitude(length_scale=L, time_scale=time_scale))
-    return _search("length_scale", feas, grid, rule, tol, none_feasible, progress=progress, start=start)
+    return _search("length_scale", feas, grid, rule, tol, none_feasible, progress=progress, start=start,
+                   start_check=start_check)  # fmt: skip
 
 
 def min_time_scale(
@@ -345,6 +352,7 @@ def min_time_scale(
     reuse: IKBase | None = None,
     progress: Progress | None = None,
     start: float | None = None,
+    start_check: QuakeCheck | None = None,
 ) -> ScaleSearch:
     """The smallest (fastest) time scale at which the record stays feasible at length scale L.
 
@@ -355,7 +363,7 @@ def min_time_scale(
     (``rate_hz`` None) every step has the same platform positions, so the IK is solved
     once (or taken from ``reuse``) and each step costs the rates, the inverse dynamics
     and the limits. ``start``: a time scale expected feasible (the run's own), where the walk
-    down begins.
+    down begins; ``start_check``: the run's check there, when it passed (not evaluated again).
 
     Returns
     -------
@@ -378,5 +386,6 @@ def min_time_scale(
     lo, hi = scale_range
     grid = hi / 10.0 ** np.arange(0, int(round(math.log10(hi / lo))) + 1)
     return _search(
-        "time_scale", feas, grid, rule, tol, none_feasible, phi=lambda T: 1.0 / T**2, progress=progress, start=start
+        "time_scale", feas, grid, rule, tol, none_feasible, phi=lambda T: 1.0 / T**2, progress=progress, start=start,
+        start_check=start_check,
     )

@@ -27,7 +27,7 @@ from capaman_opt.errors import CapamanError
 from capaman_opt.io.records import read_record
 from capaman_opt.limits import Limits
 from capaman_opt.model.model import condition_3x3
-from capaman_opt.quake import feasibility, home, runs
+from capaman_opt.quake import feasibility, home, runs, search
 from capaman_opt.quake.fit import fit
 from capaman_opt.quake.mapping import _upsampled
 from capaman_opt.quake.processing import Similitude
@@ -169,6 +169,28 @@ def test_searches_started_at_the_run_s_scale_agree_with_the_full_walk(model: Mod
     fast_t = q.min_time_scale(motion, model, lim, h, length_scale=0.25, tol=tol, start=0.5)
     assert len(fast_t.trials) < len(full_t.trials)
     assert fast_t.value > full_t.infeasible_at and full_t.value > fast_t.infeasible_at
+
+
+def test_the_run_s_own_check_stands_for_the_first_step(model: Model, elcentro, monkeypatch) -> None:
+    """A search started at the run's feasible scale, with the run's check: that step is not evaluated
+    again, and every later step is the one the search takes when it evaluates it (same scales, verdicts)."""
+    motion, h = elcentro
+    lim = q.DEFAULT_LIMITS
+    qc = q.check(q.to_platform(motion, Similitude(0.25), h), model, lim)
+    assert qc.feasible
+    for run, kw in ((q.max_length_scale, {"start": 0.25}), (q.min_time_scale, {"length_scale": 0.25, "start": 0.5})):
+        evaluated = run(motion, model, lim, h, **kw)
+        calls: list[float] = []
+        orig = search._Feasibility.__call__
+        monkeypatch.setattr(search._Feasibility, "__call__",
+                            lambda self, x, c=calls, o=orig: c.append(x) or o(self, x))  # fmt: skip
+        reused = run(motion, model, lim, h, start_check=qc, **kw)
+        monkeypatch.undo()
+        assert kw["start"] not in calls and len(calls) == len(reused.trials) - 1
+        assert [(t["scale"], t["feasible"]) for t in reused.trials] == [
+            (t["scale"], t["feasible"]) for t in evaluated.trials
+        ]
+        assert reused.value == evaluated.value and reused.infeasible_at == evaluated.infeasible_at
 
 
 def test_a_check_chooses_the_home_once(model: Model, monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
