@@ -102,10 +102,16 @@ def _bisect(
     infeasible end, in a variable ``phi(scale)`` where that margin is nearly linear
     (the length scale itself; 1 / T^2 for a time scale, as inertial torques go), each
     followed by a probe just across the estimate (0.9 tol away) that closes the
-    bracket when the estimate is good. Bisection in log scale whenever the margin is
-    not usable (IK failure is not a smooth measure) or a probe failed to close.
+    bracket when the estimate is good. When two secant steps in a row land on the same
+    side (the far end's margin, e.g. a torque 800 % over, makes the estimates fall short),
+    the end kept has its margin halved for the next one (the Illinois rule) and no probe
+    is spent until a secant step crosses over: 9 steps instead of 17 on El Centro UP's
+    time scale, never more on the records of ``tests/quake``. Bisection in log scale
+    whenever the margin is not usable (IK failure is not a smooth measure).
     """
     probe, last_ok = False, True
+    w_good, w_bad = 1.0, 1.0  # weights of the ends' margins (Illinois)
+    last_secant: bool | None = None  # the side the last secant step landed on (feasible or not)
     while max(good.scale, bad.scale) / min(good.scale, bad.scale) > 1.0 + tol:
         lo, hi = min(good.scale, bad.scale), max(good.scale, bad.scale)
         key = bad.worst_key
@@ -115,6 +121,7 @@ def _bisect(
             and math.isfinite(gg) and math.isfinite(gb) and gg > -TOL > gb > -10.0
         )  # fmt: skip
         step = 1.0 + 0.9 * tol
+        kind = "probe" if probe else ("secant" if usable else "bisection")
         if probe:
             # just across the last estimate, towards the other end
             x = good.scale * step if bad.scale > good.scale else good.scale / step
@@ -125,15 +132,30 @@ def _bisect(
             probe = False
         elif usable:
             pg, pb = phi(good.scale), phi(bad.scale)
-            pr = pg + (pb - pg) * (gg + TOL) / (gg - gb)  # root of margin + 0.1 % = 0
+            fg, fb = (gg + TOL) * w_good, (gb + TOL) * w_bad
+            pr = pg + (pb - pg) * fg / (fg - fb)  # root of margin + 0.1 % = 0
             x = _phi_inverse(phi, pr, lo, hi)
             x = min(max(x, lo * (1 + 0.45 * tol)), hi / (1 + 0.45 * tol))
-            probe = True
         else:
             x = math.sqrt(lo * hi)
         tr = feasible(x)
         trials.append(tr.to_dict())
         last_ok = tr.ok
+        if tr.ok:  # the end replaced counts its own margin again
+            w_good = 1.0
+        else:
+            w_bad = 1.0
+        if kind == "secant":
+            creeping = tr.ok == last_secant
+            if creeping:  # the other end kept by two secant steps in a row: weigh its margin down (Illinois)
+                if tr.ok:
+                    w_bad *= 0.5
+                else:
+                    w_good *= 0.5
+            probe = not creeping  # no probe while the estimates fall short on one side
+            last_secant = tr.ok
+        elif kind == "bisection":
+            last_secant = None  # the next secant starts afresh
         if tr.ok:
             good = tr
         else:

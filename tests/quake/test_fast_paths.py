@@ -171,6 +171,29 @@ def test_searches_started_at_the_run_s_scale_agree_with_the_full_walk(model: Mod
     assert fast_t.value > full_t.infeasible_at and full_t.value > fast_t.infeasible_at
 
 
+def test_a_far_infeasible_end_does_not_make_the_search_creep(model: Model) -> None:
+    """El Centro UP on z, time scale down from 0.5: the first infeasible scale (0.1) breaks the torque
+    limit many times over, so plain regula falsi creeps up from the feasible side. The search must
+    close the bracket in fewer steps than bisection from [0.1, 0.5] would, and the bracket must hold:
+    the value feasible, the scale just below it not, by the check itself."""
+    from testdata import RECORDS
+
+    motion = q.prepare(read_record(RECORDS / "RSN6_IMPVALL.I_I-ELC-UP.AT2"), ["z"], window_s=(0.0, 8.0))
+    lim, tol = q.DEFAULT_LIMITS, 1e-3
+    h = q.resolve_home(motion, model, lim, None)
+    res = q.min_time_scale(motion, model, lim, h, length_scale=0.25, tol=tol, start=0.5)
+    assert [t["scale"] for t in res.trials[:2]] == [0.5, 0.1] and not res.trials[1]["feasible"]
+    assert res.trials[1]["worst"].startswith("torque") and "%" in res.trials[1]["worst"]
+    bisection = math.ceil(math.log2(math.log(0.5 / 0.1) / math.log(1 + tol)))
+    assert len(res.trials) - 2 < bisection
+
+    def feasible(T: float) -> bool:
+        return q.check(q.to_platform(motion, Similitude(0.25, T), h), model, lim).feasible
+
+    assert res.value / res.infeasible_at <= 1 + tol
+    assert feasible(res.value) and not feasible(res.infeasible_at)
+
+
 def test_the_run_s_own_check_stands_for_the_first_step(model: Model, elcentro, monkeypatch) -> None:
     """A search started at the run's feasible scale, with the run's check: that step is not evaluated
     again, and every later step is the one the search takes when it evaluates it (same scales, verdicts)."""
