@@ -13,8 +13,10 @@ cache) or the issue's target, and the ratio. The records are the package's own (
 - **quake check end to end** (a fresh ``capaman-opt`` process, both scale searches): the
   41 s record at its own rate (target 2 s) and a 90 s record at 0.005 s (180 and 270
   components back to back, resampled to 200 Hz; targets 5 s, 500 MB), the first check of a
-  record (``CAPAMAN_OPT_PROCESSED_CACHE=0``) and again (its processed record read from the
-  cache), against the same command on the VM path in one process (``CAPAMAN_OPT_JIT=0
+  record (``CAPAMAN_OPT_PROCESSED_CACHE=0``; the home's rooms from the runs before, as on a
+  machine that has checked a record before; and, for the 41 s record, without them too:
+  ``CAPAMAN_OPT_ROOMS_CACHE=0``) and again (its processed record read from the cache),
+  against the same command on the VM path in one process (``CAPAMAN_OPT_JIT=0
   CAPAMAN_OPT_FORK=0``);
 - **quake fit end to end**: the shipped 10 s window (target 5 s) with the compiled problems in
   the cache against a cold cache (everything compiled first); with ``quick`` off, the whole
@@ -87,6 +89,7 @@ print(os.waitstatus_to_exitcode(status), usage.ru_maxrss)
 
 VM = {"CAPAMAN_OPT_JIT": "0", "CAPAMAN_OPT_FORK": "0"}
 FRESH = {"CAPAMAN_OPT_PROCESSED_CACHE": "0"}  # the record processed again: its first check on this machine
+COLD = {**FRESH, "CAPAMAN_OPT_ROOMS_CACHE": "0"}  # and the home's rays solved again: the machine's first check
 
 
 # ---------------------------------------------------------------------- in-process figures
@@ -230,11 +233,13 @@ def run_check_e2e(print_line: Callable[[str], None], quick: bool) -> None:
         _cli(args)  # libraries compiled and loaded once, as on a machine that has run a check before
         t, mb, code = _cli(args, repeat=2 if quick else 3)
         t_new = _cli(args, FRESH, repeat=1 if quick else 3)[0]
+        t_cold = _cli(args, COLD, repeat=1 if quick else 2)[0]
         t_vm = _cli(args, {**VM, **FRESH})[0] if not quick else math.nan
         vm = "" if quick else f"; the VM path in one process {t_vm:.2f} s ({t_vm / t_new:.1f}x the first check)"
         print_line(
             f"quake check end to end: El Centro 180, {window.split(',')[1]} s at its own rate (100 Hz), both scale "
-            f"searches: {t_new:.2f} s the first check of the record, {t:.2f} s again (processed record cached), "
+            f"searches: {t_new:.2f} s the first check of the record (processed again, the home's rooms from earlier "
+            f"runs), {t_cold:.2f} s with the rooms solved again too, {t:.2f} s again (processed record cached), "
             f"{mb:.0f} MB (target 2 s){vm}; exit {code}"
         )
         if quick:
