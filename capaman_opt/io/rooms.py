@@ -8,7 +8,8 @@ bound, whether the model is compiled), keyed also by the package version and the
 of the modules that compute them, beside the compiled model libraries
 (``model.compiled.cache_dir()/rooms``; ``CAPAMAN_OPT_CACHE`` moves both).
 ``CAPAMAN_OPT_ROOMS_CACHE=0`` turns it off. A file is written atomically and holds at
-most ``MAX_ROOMS`` rays; one that cannot be read is ignored and replaced.
+most ``MAX_ROOMS`` rays; one that cannot be read is ignored and replaced; the oldest
+beyond ``MAX_FILES`` are removed.
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ from capaman_opt.quake.ground import RecordMotion
 from capaman_opt.quake.home import HomeChoice, Ray
 
 MAX_ROOMS = 4096  # rays per file (~100 per set of axes and demand ratios): ~200 KB at most
+MAX_FILES = 64  # files kept (robots, limits, IK bounds, versions), the most recently used
 
 
 def enabled() -> bool:
@@ -75,6 +77,7 @@ def _load(path: Path) -> dict[Ray, float]:
     try:
         with open(path, "rb") as fh:
             rooms = pickle.load(fh)
+        os.utime(path)  # recently used: kept by the pruning
     except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ImportError, TypeError, ValueError):
         return {}
     if not isinstance(rooms, dict) or not all(isinstance(k, Ray) for k in rooms):
@@ -90,6 +93,9 @@ def _store(path: Path, rooms: dict[Ray, float]) -> None:
         with open(tmp, "wb") as fh:
             pickle.dump(dict(list(rooms.items())[-MAX_ROOMS:]), fh, protocol=pickle.HIGHEST_PROTOCOL)
         os.replace(tmp, path)
+        files = sorted(path.parent.glob("*.pkl"), key=lambda p: p.stat().st_mtime)
+        for old in files[:-MAX_FILES]:
+            old.unlink(missing_ok=True)
     except OSError:
         pass
 

@@ -118,3 +118,17 @@ def test_the_file_name_is_the_same_in_every_process() -> None:
         for seed in (1, 2, 3)
     }  # fmt: skip
     assert len(names) == 1 and len(DEFAULT_LIMITS.defaulted) > 1
+
+
+def test_the_oldest_files_beyond_the_bound_are_removed(solved: list[int], tmp_path: Path,
+                                                       monkeypatch: pytest.MonkeyPatch) -> None:  # fmt: skip
+    monkeypatch.setattr(rooms, "MAX_FILES", 2)
+    folder = tmp_path / "rooms"
+    folder.mkdir()
+    for k in range(3):  # older files of other robots or versions
+        (folder / f"old{k}.pkl").write_bytes(b"")
+        os.utime(folder / f"old{k}.pkl", (1e9 + k, 1e9 + k))
+    rooms.resolve_home(MOTION, Model(Robot()), DEFAULT_LIMITS, None, IK_COND_MAX)
+    left = sorted(p.name for p in folder.glob("*.pkl"))
+    ours = rooms.path_of(Model(Robot()), DEFAULT_LIMITS, IK_COND_MAX).name
+    assert len(left) == 2 and "old2.pkl" in left and ours in left
