@@ -312,6 +312,38 @@ def test_csv_exponent_times_are_uniform(tmp_path):
     assert rec.n == 2000 and rec.dt == pytest.approx(0.01, rel=1e-9)
 
 
+@pytest.mark.parametrize(
+    "body",
+    [
+        "".join(f"{k * 0.005:.3f},{float(np.sin(k)) * 0.3!r},{-k * 1e-3:.6e}\n" for k in range(3000)),  # plain: in bulk
+        "# a comment\n" + "".join(f"{k * 0.01:.2f}, {k}\n" + ("\n# mid\n" if k == 5 else "") for k in range(20)),
+        "".join(f"{k * 0.01:.2f},{k}.5d-2\n" for k in range(20)),  # Fortran exponents: row by row
+        "".join(f'{k * 0.01:.2f},"{k}"\n' for k in range(20)),  # quoted: row by row
+    ],
+)
+def test_csv_in_bulk_reads_what_row_by_row_reads(tmp_path, monkeypatch, body):
+    """The bulk parser of plain files against the row-by-row one (the reference, which names errors)."""
+    from capaman_opt.io.records import table
+
+    header = "t_s,accel_g" + (",accel2_mps2" if body.count(",") > body.count("\n") + 5 else "") + "\n"
+    path = _csv(tmp_path, header + body)
+    got = read_csv(path)
+    monkeypatch.setattr(table, "_csv_rows_in_bulk", lambda *a: None)
+    ref = read_csv(path)
+    assert len(got) == len(ref)
+    for a, b in zip(got, ref, strict=True):
+        assert a.dt == b.dt and a.component == b.component and a.units == b.units
+        np.testing.assert_array_equal(a.accel, b.accel)
+
+
+def test_csv_errors_are_named_by_the_row_by_row_reader(tmp_path):
+    rows = "".join(f"{k * 0.01:.2f},{k}\n" for k in range(3000))
+    with pytest.raises(InputError, match=r"line 1502: expected 2 fields, found 3"):
+        read_csv(_csv(tmp_path, "t_s,accel_g\n" + rows.replace("15.00,1500\n", "15.00,1500,7\n")))
+    with pytest.raises(InputError, match=r"line 12: .*'x1' is not a number"):
+        read_csv(_csv(tmp_path, "t_s,accel_g\n" + rows.replace("0.10,10\n", "0.10,x1\n"), "b.csv"))
+
+
 def test_csv_slow_drift_is_not_uniform(tmp_path):
     # Every step is within one printed digit (1e-8 s) of DT, so no single step
     # stands out, but the times drift 50 digits off a uniform grid.
