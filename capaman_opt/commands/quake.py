@@ -18,8 +18,8 @@ problem-file tables read ([quake], [quake.fit], [processing]) are described in
 IK over the record, each search step with its bracket; the fit's build, window k of n,
 IPOPT's iteration, objective, infeasibility and an ETA). Work that does not depend on
 what follows runs in a forked process meanwhile (``in_child``; ``CAPAMAN_OPT_FORK=0``
-turns it off): check's figures and table and its time-scale search during the
-length-scale search; two of fit's figures during the other two.
+turns it off): check's figures, and its time-scale search then the crank table's check
+and CSV, during the length-scale search; two of fit's figures during the other two.
 """
 
 from __future__ import annotations
@@ -119,11 +119,10 @@ def run_check(args: argparse.Namespace) -> int:
 
     A process forked at once loads matplotlib while this one reads, processes and checks the
     record; it draws the figures from the verdict while this one searches the length scale.
-    The time-scale search runs in a third process, which then writes the crank table (it
-    ends first). The figures are saved, then report.json, once all are done.
+    The time-scale search runs in a third process, which then checks the table on the export
+    grid and writes it. The figures are saved, then report.json, once all are done.
     """
     from capaman_opt.io import export
-    from capaman_opt.quake import runs
 
     with Prefork(CHECK_FIGURE_MODULES) as figures:  # matplotlib loads there while the IK runs here
         job = _job(args)
@@ -133,8 +132,8 @@ def run_check(args: argparse.Namespace) -> int:
     report = run.report
     report["elapsed_s"] = time.perf_counter() - t_start
     written = _save(d, images)
-    if report["feasible"] and run.table is not None:
-        report["crank_table"] = runs.table_report(run.table, job.export_rate_hz)
+    if report["feasible"] and run.table_entry is not None:
+        report["crank_table"] = run.table_entry
         written.append("crank_table.csv")
     else:
         report["crank_table"] = None
@@ -146,12 +145,12 @@ def run_check(args: argparse.Namespace) -> int:
 
 
 def _check_run(job: runs.QuakeJob, d: Path, figures: Prefork) -> tuple[runs.CheckRun, dict[str, bytes]]:
-    """The check with its searches; the figures drawn by ``figures`` and the table written by the
-    time-scale search's process (by this one without searches). Returns the run and the images."""
+    """The check with its searches; the figures drawn by ``figures`` from the record's verdict, the
+    table checked and written by the time-scale search's process (by this one without searches).
+    Returns the run and the images."""
     from capaman_opt.quake import runs
 
     line = ProgressLine(sys.stderr)
-    tables: list[Callable[[], None]] = []
     joins: list[Callable[[], Any]] = []
 
     def show(info: dict) -> None:
@@ -162,21 +161,12 @@ def _check_run(job: runs.QuakeJob, d: Path, figures: Prefork) -> tuple[runs.Chec
         title = f"{job.name}: L = {job.similitude.resolved_length_scale():.4g}, T = {run.target.time_scale:.4g}"
         figures.submit(_check_figures, run.target, run.check, run.report, title)
         joins.append(figures.result)
-        tables.append(lambda: _check_table(d, run))
 
     def aside(work: Callable[[], Any]) -> Callable[[], Any]:
-        write = tables.pop() if tables else None  # taken here: that process writes it, this one not
-
-        def then_table() -> Any:  # the time-scale search ends first: its process writes the table too
-            out = work()
-            if write is not None:
-                write()
-            return out
-
-        return in_child(then_table, "a scale search or the crank table")
+        return in_child(work, "a scale search or the crank table")
 
     try:
-        run = runs.run_check(job, progress=show, checked=checked, aside=aside)
+        run = runs.run_check(job, progress=show, checked=checked, aside=aside, tabled=lambda r: _check_table(d, r))
     except BaseException:
         for join in joins:  # reap the drawer; the first error is the one to tell
             with contextlib.suppress(CapamanError):
@@ -184,8 +174,6 @@ def _check_run(job: runs.QuakeJob, d: Path, figures: Prefork) -> tuple[runs.Chec
         raise
     finally:
         line.close()
-    for write in tables:  # not taken by a search process (no searches): written here
-        write()
     return run, joins[0]()
 
 

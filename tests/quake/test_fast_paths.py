@@ -216,6 +216,49 @@ def test_the_run_s_own_check_stands_for_the_first_step(model: Model, elcentro, m
         assert reused.value == evaluated.value and reused.infeasible_at == evaluated.infeasible_at
 
 
+def test_the_table_checked_aside_tells_the_run_its_verdict(
+    model: Model, elcentro, monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    """With the searches, the export grid's check runs in the time-scale search's process: its verdict
+    (here a planted violation at the export rate) comes back into the report as when it runs here,
+    and the table is handed to ``tabled`` there, once."""
+    import dataclasses
+
+    from testdata import RECORDS
+
+    from capaman_opt.commands.prefork import in_child
+    from capaman_opt.io import quake_problem
+
+    motion, h = elcentro
+    planted = q.check(q.to_platform(motion, Similitude(1.0), h), model, q.DEFAULT_LIMITS).violations[:1]
+    assert planted
+    real = runs.QuakeJob.ramped
+
+    def ramped(self, motion, home, rate_hz, mode, start=0, progress=None):
+        rc = real(self, motion, home, rate_hz, mode, start, progress)
+        if rate_hz == self.export_rate_hz and mode == "check":
+            rc.check = dataclasses.replace(rc.check, violations=planted)
+        return rc
+
+    monkeypatch.setattr(runs.QuakeJob, "ramped", ramped)
+    job = quake_problem.read(quake_problem.Options(
+        records=[str(RECORDS / "RSN6_IMPVALL.I_I-ELC180.AT2")], axes="x", length_scale="0.25", record_window="0,8",
+    ))  # fmt: skip
+    assert job.rate_hz is None  # the record's own samples: the table is checked again at the export rate
+
+    def tabled(run: runs.CheckRun) -> None:  # in the process that checked the table
+        with open(tmp_path / "tabled", "a") as fh:
+            fh.write(f"{run.report['feasible']} {run.table is not None}\n")
+
+    here = runs.run_check(job)
+    aside = runs.run_check(job, aside=in_child, tabled=tabled)
+    assert (tmp_path / "tabled").read_text() == "False True\n"
+    assert here.report["feasible"] is False and here.report["verdict"][0].startswith("at the export rate")
+    for k in ("feasible", "verdict", "max_length_scale", "min_time_scale"):
+        assert aside.report[k] == here.report[k]
+    assert aside.table is None and aside.table_entry == here.table_entry and aside.table_entry["limits_ok"] is False
+
+
 def test_a_check_chooses_the_home_once(model: Model, monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
     from testdata import RECORDS
 
