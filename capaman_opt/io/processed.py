@@ -19,6 +19,7 @@ import pickle
 from collections.abc import Sequence
 from functools import cache
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -72,31 +73,38 @@ def prepare(
     """
     if not enabled():
         return ground.prepare(records, axes, settings, window_s)
-    folder = cache_dir() / "processed"
-    path = folder / f"{key(records, axes, settings, window_s)}.pkl"
-    try:
-        with open(path, "rb") as fh:
-            motion = pickle.load(fh)
-        if isinstance(motion, RecordMotion):
-            os.utime(path)  # recently used: kept by the pruning
-            return motion
-    except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ImportError, TypeError, ValueError):
-        pass
+    path = cache_dir() / "processed" / f"{key(records, axes, settings, window_s)}.pkl"
+    motion = load_entry(path)
+    if isinstance(motion, RecordMotion):
+        return motion
     motion = ground.prepare(records, axes, settings, window_s)
-    _store(folder, path, motion)
+    store_entry(path, motion, MAX_ENTRIES)
     return motion
 
 
-def _store(folder: Path, path: Path, motion: RecordMotion) -> None:
-    """Write the entry atomically and prune the oldest; a cache that cannot be written is no error."""
+def load_entry(path: Path) -> Any:
+    """A cache entry (a pickle), marked recently used; None when it is missing or cannot be read
+    (another version, a truncated file): the caller computes it again."""
     try:
-        folder.mkdir(parents=True, exist_ok=True)
+        with open(path, "rb") as fh:
+            value = pickle.load(fh)
+        os.utime(path)  # recently used: kept by the pruning
+        return value
+    except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ImportError, TypeError, ValueError):
+        return None
+
+
+def store_entry(path: Path, value: Any, keep: int) -> None:
+    """Write a cache entry atomically and remove the oldest beyond ``keep`` in its folder; a cache
+    that cannot be written is no error."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
         with open(tmp, "wb") as fh:
-            pickle.dump(motion, fh, protocol=pickle.HIGHEST_PROTOCOL)
+            pickle.dump(value, fh, protocol=pickle.HIGHEST_PROTOCOL)
         os.replace(tmp, path)
-        entries = sorted(folder.glob("*.pkl"), key=lambda p: p.stat().st_mtime)
-        for old in entries[:-MAX_ENTRIES]:
+        entries = sorted(path.parent.glob("*.pkl"), key=lambda p: p.stat().st_mtime)
+        for old in entries[:-keep]:
             old.unlink(missing_ok=True)
     except OSError:
         pass

@@ -17,7 +17,6 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import os
-import pickle
 from functools import cache
 from pathlib import Path
 from typing import Any
@@ -27,6 +26,7 @@ import numpy as np
 
 from capaman_opt import __version__
 from capaman_opt import limits as limits_mod
+from capaman_opt.io.processed import load_entry, store_entry
 from capaman_opt.limits import Limits
 from capaman_opt.model import compiled, dynamics, kinematics, params
 from capaman_opt.model import model as model_mod
@@ -74,30 +74,10 @@ def path_of(model: Model, limits: Limits, ik_cond_max: float) -> Path:
 
 
 def _load(path: Path) -> dict[Ray, float]:
-    try:
-        with open(path, "rb") as fh:
-            rooms = pickle.load(fh)
-        os.utime(path)  # recently used: kept by the pruning
-    except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ImportError, TypeError, ValueError):
-        return {}
+    rooms = load_entry(path)
     if not isinstance(rooms, dict) or not all(isinstance(k, Ray) for k in rooms):
         return {}
     return {k: float(v) for k, v in rooms.items() if np.isfinite(v)}
-
-
-def _store(path: Path, rooms: dict[Ray, float]) -> None:
-    """Write the file atomically (the newest ``MAX_ROOMS`` rays); a cache that cannot be written is no error."""
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-        with open(tmp, "wb") as fh:
-            pickle.dump(dict(list(rooms.items())[-MAX_ROOMS:]), fh, protocol=pickle.HIGHEST_PROTOCOL)
-        os.replace(tmp, path)
-        files = sorted(path.parent.glob("*.pkl"), key=lambda p: p.stat().st_mtime)
-        for old in files[:-MAX_FILES]:
-            old.unlink(missing_ok=True)
-    except OSError:
-        pass
 
 
 def resolve_home(
@@ -116,5 +96,5 @@ def resolve_home(
     choice = home.resolve_home(motion, model, limits, None, ik_cond_max, allow_singular)
     now = home.known_rooms(model, limits, ik_cond_max)
     if now.keys() - known.keys():
-        _store(path, {**known, **now})
+        store_entry(path, dict(list({**known, **now}.items())[-MAX_ROOMS:]), MAX_FILES)
     return choice
