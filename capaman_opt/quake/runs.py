@@ -170,12 +170,13 @@ def run_check(
     run = CheckRun(report, target, qc, None)
     if checked is not None:
         checked(run)
+    same_grid = job.rate_hz is not None and abs(job.rate_hz - job.export_rate_hz) < 1e-9
 
     def table_step(report_progress: bool) -> _TableOutcome:
         # The exported table is solved again on the export grid (exact IK there), and checked again,
         # its ramp planned the same way (from the plan the solve grid chose).
         if qc.feasible:
-            if job.rate_hz is not None and abs(job.rate_hz - job.export_rate_hz) < 1e-9:
+            if same_grid:
                 run.table = qc
             else:
                 heard = progress if report_progress else None
@@ -197,6 +198,9 @@ def run_check(
         found, outcome = _searches(job, motion, home, base, progress, aside, check=qc, then=lambda: table_step(False))
         outcome.apply(run)
         report.update(found)
+        rows = (run.table_entry or {}).get("rows")
+        if progress is not None and rows and not same_grid:  # checked there, told here once done
+            progress({"phase": "table", "step": "ik", "done": rows, "total": rows})
     return run
 
 
