@@ -238,18 +238,13 @@ def _searches(
         return min_time_scale(motion, job.model, job.limits, home, length_scale=L, reuse=base, progress=report,
                               start=T if feasible else None, start_check=check, **kw)  # fmt: skip
 
-    def time_search_then() -> Any:
-        mt = time_search(None)
-        return mt if then is None else (mt, then())
+    def time_search_then() -> tuple[ScaleSearch, Any]:
+        return time_search(None), (then() if then is not None else None)
 
     join = aside(time_search_then) if aside is not None else None
     ml = max_length_scale(motion, job.model, job.limits, home, time_scale=job.time_rule, progress=progress,
                           start=L0, start_check=check, **kw)  # fmt: skip
-    after = None
-    if join is not None:
-        mt, after = join() if then is not None else (join(), None)
-    else:
-        mt = time_search(progress)
+    mt, after = join() if join is not None else (time_search(progress), None)
     if join is not None and progress is not None:
         progress({"phase": mt.name, "final": True, "value": mt.value, "trials": len(mt.trials)})
     for k, s in (("max_length_scale", ml), ("min_time_scale", mt)):
