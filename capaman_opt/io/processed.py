@@ -15,15 +15,14 @@ from __future__ import annotations
 
 import hashlib
 import os
-import pickle
 from collections.abc import Sequence
 from functools import cache
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from capaman_opt import __version__
+from capaman_opt.io.cache_entries import load_entry, store_entry
 from capaman_opt.io.records import Record
 from capaman_opt.model.compiled import cache_dir
 from capaman_opt.quake import ground, losses, processing
@@ -80,31 +79,3 @@ def prepare(
     motion = ground.prepare(records, axes, settings, window_s)
     store_entry(path, motion, MAX_ENTRIES)
     return motion
-
-
-def load_entry(path: Path) -> Any:
-    """A cache entry (a pickle), marked recently used; None when it is missing or cannot be read
-    (another version, a truncated file): the caller computes it again."""
-    try:
-        with open(path, "rb") as fh:
-            value = pickle.load(fh)
-        os.utime(path)  # recently used: kept by the pruning
-        return value
-    except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ImportError, TypeError, ValueError):
-        return None
-
-
-def store_entry(path: Path, value: Any, keep: int) -> None:
-    """Write a cache entry atomically and remove the oldest beyond ``keep`` in its folder; a cache
-    that cannot be written is no error."""
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-        with open(tmp, "wb") as fh:
-            pickle.dump(value, fh, protocol=pickle.HIGHEST_PROTOCOL)
-        os.replace(tmp, path)
-        entries = sorted(path.parent.glob("*.pkl"), key=lambda p: p.stat().st_mtime)
-        for old in entries[:-keep]:
-            old.unlink(missing_ok=True)
-    except OSError:
-        pass

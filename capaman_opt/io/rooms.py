@@ -26,7 +26,7 @@ import numpy as np
 
 from capaman_opt import __version__
 from capaman_opt import limits as limits_mod
-from capaman_opt.io.processed import load_entry, store_entry
+from capaman_opt.io.cache_entries import load_entry, store_entry
 from capaman_opt.limits import Limits
 from capaman_opt.model import compiled, dynamics, kinematics, params
 from capaman_opt.model import model as model_mod
