@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from capaman_opt.limits import Limits
-from capaman_opt.plots import PNG
+from capaman_opt.plots import png_bytes
 from capaman_opt.timing import TimingResult
 
 if TYPE_CHECKING:  # matplotlib is imported when a figure is made (it takes a third of a second)
@@ -34,13 +34,10 @@ def _figure(**kw) -> Figure:
 
 def save_png(path: Path, fig: Figure) -> None:
     """Write a figure as PNG atomically (Agg)."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-
     from capaman_opt.io.export import atomic_open
 
-    FigureCanvasAgg(fig)
     with atomic_open(Path(path), "wb") as fh:
-        fig.savefig(fh, dpi=DPI, **PNG)
+        fh.write(png_bytes(fig, DPI))
 
 
 def timing_figure(result: TimingResult, limits: Limits | None = None, title: str = "") -> Figure:
