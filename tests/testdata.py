@@ -7,3 +7,20 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 RECORDS = ROOT / "tests" / "data" / "records"  # copies of the shared records, provenance in its README
 PROBLEMS = ROOT / "problems"
+
+
+def private_cache(monkeypatch, module, env: str, folder: Path, owner, name: str, count=lambda *a, **k: 1) -> list:
+    """A disk cache turned on in a private ``folder``: ``module.cache_dir`` points there and the switch
+    ``env`` is unset. ``owner.name`` (the work the cache saves) is wrapped: each real run appends
+    ``count(*args)`` to the list returned, so a test counts what was computed and not read back."""
+    monkeypatch.setattr(module, "cache_dir", lambda: folder)
+    monkeypatch.delenv(env, raising=False)
+    runs: list = []
+    real = getattr(owner, name)
+
+    def counted(*a, **k):
+        runs.append(count(*a, **k))
+        return real(*a, **k)
+
+    monkeypatch.setattr(owner, name, counted)
+    return runs

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from testdata import RECORDS
+from testdata import RECORDS, private_cache
 
 from capaman_opt.io import processed
 from capaman_opt.io.records import read_record
@@ -17,12 +17,7 @@ from capaman_opt.quake import ground
 @pytest.fixture
 def cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> list[int]:
     """A private cache folder, and a count of the real processing runs."""
-    monkeypatch.setattr(processed, "cache_dir", lambda: tmp_path)
-    monkeypatch.delenv("CAPAMAN_OPT_PROCESSED_CACHE", raising=False)
-    runs: list[int] = []
-    real = ground.prepare
-    monkeypatch.setattr(ground, "prepare", lambda *a, **k: runs.append(1) or real(*a, **k))
-    return runs
+    return private_cache(monkeypatch, processed, "CAPAMAN_OPT_PROCESSED_CACHE", tmp_path, ground, "prepare")
 
 
 REAL_PREPARE = ground.prepare

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from testdata import private_cache
 
 from capaman_opt.io import rooms
 from capaman_opt.model.model import Model
@@ -34,12 +35,8 @@ class _Motion:
 @pytest.fixture
 def solved(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> list[int]:
     """A private cache folder, and the number of rays solved by IK."""
-    monkeypatch.setattr(rooms, "cache_dir", lambda: tmp_path)
-    monkeypatch.delenv("CAPAMAN_OPT_ROOMS_CACHE", raising=False)
-    count: list[int] = []
-    real = home._ray_rooms
-    monkeypatch.setattr(home, "_ray_rooms", lambda m, lim, rays, c: count.append(len(rays)) or real(m, lim, rays, c))
-    return count
+    return private_cache(monkeypatch, rooms, "CAPAMAN_OPT_ROOMS_CACHE", tmp_path, home, "_ray_rooms",
+                         count=lambda m, lim, rays, c: len(rays))  # fmt: skip
 
 
 MOTION = _Motion(["x", "z"], {"x": 0.02, "z": 0.01})
