@@ -94,6 +94,11 @@ def library_key(fun: ca.Function, opt: str = "-O2", reverse: bool = False) -> st
     return h.hexdigest()[:24]
 
 
+def library_path(fun: ca.Function, opt: str = "-O2", reverse: bool = False) -> Path:
+    """Where the library of a Function compiled at ``opt`` is cached (named after :func:`library_key`)."""
+    return cache_dir() / f"{fun.name()}_{library_key(fun, opt, reverse)}.so"
+
+
 def c_source(fun: ca.Function, reverse: bool = False) -> str:
     """The C source of a Function's library. ``reverse`` puts its first reverse derivative
     (``adj1_<name>``) in the same library, where CasADi's ``external`` finds it: the Function
@@ -158,7 +163,7 @@ def compile_functions(funs: list, opts: list | None = None, reverse: list | None
     todo = []
     for i, (fun, opt, rev) in enumerate(zip(funs, opts, revs, strict=True)):
         try:
-            lib = cache_dir() / f"{fun.name()}_{library_key(fun, opt, rev)}.so"
+            lib = library_path(fun, opt, rev)
             source = None if lib.is_file() else c_source(fun, rev)
             todo.append((i, fun, lib, source, opt))
         except (OSError, RuntimeError) as e:
@@ -222,7 +227,7 @@ def cached(fun: ca.Function, opt: str = "-O2", reverse: bool = False) -> ca.Func
     """The compiled Function if its library is already in the cache, else None (nothing is compiled)."""
     if not enabled():
         return None
-    lib = cache_dir() / f"{fun.name()}_{library_key(fun, opt, reverse)}.so"
+    lib = library_path(fun, opt, reverse)
     return ca.external(fun.name(), str(lib)) if lib.is_file() else None
 
 
@@ -239,7 +244,7 @@ def compile_later(fun: ca.Function, opt: str = "-O2", reverse: bool = False) -> 
     """
     if not enabled():
         return False
-    lib = cache_dir() / f"{fun.name()}_{library_key(fun, opt, reverse)}.so"
+    lib = library_path(fun, opt, reverse)
     if lib.is_file():
         return False
     marker = cache_dir() / f".building-{lib.name}"
