@@ -59,8 +59,10 @@ SCREEN_NEAR = 0.9
 SCREEN_ROUNDS = 8
 SCREEN_GROW = 3
 # IPOPT from a previous solution and its multipliers (the next screening round, a tightened solve).
-WARM_START = {"warm_start_init_point": "yes", "warm_start_bound_push": 1e-6, "warm_start_mult_bound_push": 1e-6,
-              "warm_start_slack_bound_push": 1e-6}  # fmt: skip
+# The start is a converged point: pushing it 1e-6 inside its bounds (IPOPT's default for a warm
+# start) undoes most of it, and a tightened solve then took 16 iterations; 1e-9 takes it 3-4.
+WARM_START = {"warm_start_init_point": "yes", "warm_start_bound_push": 1e-9, "warm_start_mult_bound_push": 1e-9,
+              "warm_start_slack_bound_push": 1e-9}  # fmt: skip
 
 
 def base_schedule(path: CrankPath) -> PathSchedule:

@@ -84,12 +84,22 @@ def test_problem_runs_and_its_table_reproduces_itself(name: str, tmp_path: Path,
         spline = CubicSpline(s / s[-1], w, bc_type="clamped")
         u = np.linspace(0, 1, 20001)
         ref = spline(u)
+        d1, d2 = spline.derivative(), spline.derivative(2)
         d = []
-        for a in alpha[::10]:  # the nearest sample, then the nearest point between its neighbours
+        for a in alpha[::10]:  # the nearest sample, the nearest point between its neighbours, then Newton
             i = int(np.argmin(np.linalg.norm(ref - a, axis=1)))
-            fine = spline(np.linspace(u[max(i - 1, 0)], u[min(i + 1, len(u) - 1)], 20001))
-            d.append(np.min(np.linalg.norm(fine - a, axis=1)))
-        assert np.max(d) < 1e-8  # the local reference's own spacing is ~1e-8 rad
+            fine = np.linspace(u[max(i - 1, 0)], u[min(i + 1, len(u) - 1)], 20001)
+            x = fine[np.argmin(np.linalg.norm(spline(fine) - a, axis=1))]
+            # The grid leaves the foot of the perpendicular up to half a spacing (~1e-8 rad) off:
+            # Newton on (spline(x) - a) . spline'(x) = 0 finds it to rounding (not at the
+            # clamped ends, where spline' = 0: there x is the grid's and a full step would overshoot).
+            for _ in range(4):
+                r = spline(x) - a
+                h = d1(x) @ d1(x) + r @ d2(x)
+                if d1(x) @ d1(x) > 1e-6 and h > 0:
+                    x = float(np.clip(x - (r @ d1(x)) / h, 0.0, 1.0))
+            d.append(np.linalg.norm(spline(x) - a))
+        assert np.max(d) < 1e-9  # the table lies on the spline (as on the segments above)
 
 
 def write(tmp_path: Path, text: str) -> Path:
