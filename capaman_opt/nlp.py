@@ -51,6 +51,12 @@ def ipopt_options(
         "max_iter": int(max_iter),
         "tol": float(tol),
         "mu_strategy": mu_strategy,
+        # MUMPS's automatic choice is a weighted matching (MC64, ``permuting_scaling`` 5) before
+        # the AMF ordering: its analysis took 2 of a 10 s fit window's 5 s of IPOPT, and a fifth of
+        # a timing solve. Without it (the ordering, and MUMPS's own scaling, as MUMPS chose them)
+        # the same iterations reach the same optimum.
+        "mumps_permuting_scaling": 0,
+        "mumps_pivot_order": 2,
     }
     opts.update(more)
     opts.update(dict(extra or {}))
