@@ -31,7 +31,7 @@ from capaman_opt.commands.progress import ProgressLine  # noqa: F401 (re-exporte
 from capaman_opt.errors import InfeasibleError, SolverError
 from capaman_opt.io import export, problem_file
 from capaman_opt.io.timing_problem import from_problem
-from capaman_opt.plots import png_bytes
+from capaman_opt.plots import png_bytes, warm_up
 from capaman_opt.timing import OBJECTIVE_UNITS as UNITS
 
 from . import out_dir
@@ -116,7 +116,7 @@ def run(args: argparse.Namespace) -> int:
     problem = problem_file.load(Path(args.problem))
     tp, tr = from_problem(problem)
     # matplotlib loads in a child while this process solves; the child then draws the figures
-    with Prefork(FIGURE_MODULES) as figures:
+    with Prefork(FIGURE_MODULES, then=warm_up) as figures:
         return _solve_and_write(args, problem, tp, tr, figures)
 
 

@@ -13,6 +13,7 @@ in this process.
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import os
 import pickle
@@ -37,9 +38,12 @@ class Prefork:
     ----------
     modules : modules the child imports while it waits for the job.
     what : the job in words, for the error (e.g. "drawing the figures").
+    then : run by the child after the imports, still before the job comes (e.g.
+        ``plots.warm_up``); its errors are left for the job to meet.
     """
 
-    def __init__(self, modules: Sequence[str], what: str = "drawing the figures") -> None:
+    def __init__(self, modules: Sequence[str], what: str = "drawing the figures",
+                 then: Callable[[], Any] | None = None) -> None:  # fmt: skip
         self.what = what
         self.pid: int | None = None
         self._job: tuple[Callable[..., Any], tuple] | None = None
@@ -54,7 +58,7 @@ class Prefork:
         if pid == 0:  # the child: never returns into the caller
             os.close(w_in)
             os.close(r_out)
-            _serve(tuple(modules), r_in, w_out)
+            _serve(tuple(modules), r_in, w_out, then)
         os.close(r_in)
         os.close(w_out)
         self.pid, self._w_in, self._r_out = pid, w_in, r_out
@@ -107,12 +111,15 @@ class Prefork:
         self._join()
 
 
-def _serve(modules: tuple[str, ...], r_in: int, w_out: int) -> None:
-    """The child: import, wait for the job, run it, send its outcome back, exit."""
+def _serve(modules: tuple[str, ...], r_in: int, w_out: int, then: Callable[[], Any] | None = None) -> None:
+    """The child: import, warm up (``then``), wait for the job, run it, send its outcome back, exit."""
 
     def job() -> Any:
         for name in modules:
             importlib.import_module(name)
+        if then is not None:
+            with contextlib.suppress(Exception):
+                then()
         with os.fdopen(r_in, "rb") as fh:
             data = fh.read()
         if not data:  # empty: the parent has nothing for us
@@ -177,18 +184,36 @@ def in_child(work: Callable[[], Any], what: str = "drawing the figures") -> Call
 
 
 def in_two(jobs: dict[str, Callable[[], Any]], what: str = "drawing the figures") -> dict[str, Any]:
-    """Run independent jobs in two processes: every second one in a child forked now (it has this
-    process's state; only the results are pickled back), the others here meanwhile.
+    """Run independent jobs in two processes, each taking the next job as soon as it is free: this
+    one and a child forked now (it has this process's state; only the results are pickled back).
 
-    Returns the results by name, in the order of ``jobs``. For work that would otherwise wait on
-    one core while the other idles (a verb's figures at its end). Without ``fork`` every job runs here.
+    Returns the results by name, in the order of ``jobs``; list the longest first (the figures of
+    a fit take 0.2-0.6 s each, and a fixed half each left one process waiting 0.3 s). For work that
+    would otherwise wait on one core while the other idles (a verb's figures at its end). Without
+    ``fork`` every job runs here.
     """
     names = list(jobs)
-    there = names[1::2]
-    join = in_child(lambda: {n: jobs[n]() for n in there}, what) if len(names) > 1 else (lambda: {})
-    here = {}
+    if len(names) > 255:
+        raise ValueError(f"in_two takes at most 255 jobs, not {len(names)}")
+    if len(names) < 2 or not fork_enabled():
+        return {n: jobs[n]() for n in names}
+    # The jobs' indices in a pipe: a read of one byte takes one job, whichever process reads it.
+    r, w = os.pipe()
+    os.write(w, bytes(range(len(names))))  # at most a few dozen: far below a pipe's buffer
+    os.close(w)
+
+    def take() -> dict[str, Any]:
+        done = {}
+        while got := os.read(r, 1):
+            n = names[got[0]]
+            done[n] = jobs[n]()
+        return done
+
+    join = in_child(take, what)
+    here: dict[str, Any] = {}
     try:
-        here = {n: jobs[n]() for n in names[::2]}
+        here = take()
     finally:
         got = join()  # reaped whatever happened here
+        os.close(r)
     return {n: here[n] if n in here else got[n] for n in names}

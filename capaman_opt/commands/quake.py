@@ -36,7 +36,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from capaman_opt.errors import CapamanError
-from capaman_opt.plots import png_bytes
+from capaman_opt.plots import png_bytes, warm_up
 
 from . import out_dir, quake_survey
 from .prefork import Prefork, in_child, in_two
@@ -84,7 +84,8 @@ def _job(args: argparse.Namespace) -> runs.QuakeJob:
 
 
 def _draw(figs: dict[str, Callable[[], Any]]) -> dict[str, bytes]:
-    """Each figure drawn to PNG bytes (matplotlib Figures, no pyplot state to close), in two processes."""
+    """Each figure drawn to PNG bytes (matplotlib Figures, no pyplot state to close), in two processes
+    (``in_two``: list the longest first)."""
     return in_two({fname: (lambda make=make: png_bytes(make(), 110)) for fname, make in figs.items()})
 
 
@@ -124,7 +125,7 @@ def run_check(args: argparse.Namespace) -> int:
     """
     from capaman_opt.io import export
 
-    with Prefork(CHECK_FIGURE_MODULES) as figures:  # matplotlib loads there while the IK runs here
+    with Prefork(CHECK_FIGURE_MODULES, then=warm_up) as figures:  # matplotlib loads there while the IK runs here
         job = _job(args)
         t_start = time.perf_counter()
         d = out_dir(args.out, job.name)
@@ -354,12 +355,12 @@ def run_fit(args: argparse.Namespace) -> int:
     from capaman_opt.plots import peer as peer_plots
     from capaman_opt.plots import quake as quake_plots
 
-    # The figures drawn in two processes, then the table; all saved once drawn.
+    # The figures drawn in two processes (the longest first), then the table; all saved once drawn.
     images = _draw({
-        "tracking.png": lambda: quake_plots.tracking(target, ev, None, [], title),
-        "spectra.png": lambda: quake_plots.spectra(target, ev, periods, title),
         "torque_speed.png": lambda: quake_plots.torque_speed_ev(ev, res.checks, job.limits, target, title),
+        "tracking.png": lambda: quake_plots.tracking(target, ev, None, [], title),
         "parasitic_rotation.png": lambda: quake_plots.rotation_ev(ev, target, title),
+        "spectra.png": lambda: quake_plots.spectra(target, ev, periods, title),
         **peer_plots.figures(target, job.peer, title),
     })  # fmt: skip
     why = _fit_unfit(res, report)
@@ -393,12 +394,15 @@ FIT_MODULES = ("scipy.signal", "matplotlib.figure", "matplotlib.backends.backend
 
 
 def _preload(modules: tuple[str, ...]) -> threading.Thread:
-    """A daemon thread importing ``modules`` (errors are left for the real import to raise)."""
+    """A daemon thread importing ``modules``, then drawing ``plots.warm_up`` (errors are left for
+    the real import and the real figures to raise)."""
 
     def load() -> None:
         for name in modules:
             with contextlib.suppress(Exception):
                 importlib.import_module(name)
+        with contextlib.suppress(Exception):
+            warm_up()
 
     th = threading.Thread(target=load, name="capaman-preload", daemon=True)
     th.start()

@@ -369,6 +369,33 @@ def test_work_aside_returns_its_result_or_its_error(monkeypatch: pytest.MonkeyPa
             cq.in_child(lambda: 1 / 0)()
 
 
+def test_two_processes_share_the_jobs_as_they_come_free(monkeypatch: pytest.MonkeyPatch) -> None:
+    # One long job and four short ones: the process that took the long one takes no other, the
+    # other runs the four meanwhile (a fixed half each would give the long job's process two).
+    import os
+    import time
+
+    def job(seconds: float):
+        def run():
+            time.sleep(seconds)
+            return os.getpid()
+
+        return run
+
+    monkeypatch.setenv("CAPAMAN_OPT_FORK", "1")
+    names = ["long", "a", "b", "c", "d"]
+    got = cq.in_two({n: job(0.6 if n == "long" else 0.05) for n in names})
+    assert list(got) == names
+    assert len(set(got.values())) == 2
+    assert all(got[n] != got["long"] for n in "abcd")
+    monkeypatch.setenv("CAPAMAN_OPT_FORK", "0")
+    assert set(cq.in_two({n: job(0.0) for n in names}).values()) == {os.getpid()}
+    monkeypatch.setenv("CAPAMAN_OPT_FORK", "1")
+    # A job's error surfaces, whichever process took it (here as itself, from the child as CapamanError).
+    with pytest.raises((CapamanError, ZeroDivisionError), match="division"):
+        cq.in_two({"slow": job(0.3), "bad": lambda: 1 / 0})
+
+
 def test_bench_quick_runs(capsys: pytest.CaptureFixture) -> None:
     assert main(["bench", "--quick", "--only", "quake"]) == 0
     out = capsys.readouterr().out
