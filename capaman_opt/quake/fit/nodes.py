@@ -35,6 +35,66 @@ def phi_gamma(tau: Any) -> tuple[Any, Any]:
     return phi, gam
 
 
+def not_a_knot(t: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The derivatives of the cubic spline through (t, y) with not-a-knot ends, as
+    ``scipy.interpolate.CubicSpline(t, y, axis=0)`` gives them.
+
+    Here in NumPy because importing ``scipy.interpolate`` took 0.3-0.7 s of every fit whose
+    record was processed before (and so had not imported SciPy's signal module): the same
+    tridiagonal system for the knots' slopes, solved by elimination.
+
+    Parameters
+    ----------
+    t : (n,) increasing knots, n >= 4.
+    y : (n, m) values.
+
+    Returns
+    -------
+    (n, m) first and (n, m) second derivatives at the knots; (n - 1, m) the third derivative,
+    constant on each interval.
+    """
+    t = np.asarray(t, float)
+    y = np.asarray(y, float).reshape(len(t), -1)
+    n = len(t)
+    if n < 4:
+        raise ValueError(f"not_a_knot needs at least 4 knots, not {n}")
+    dx = np.diff(t)[:, None]
+    slope = np.diff(y, axis=0) / dx
+    # Rows of the slope system: sub[i] s[i-1] + dia[i] s[i] + sup[i] s[i+1] = rhs[i].
+    sub, dia, sup = np.zeros((n, 1)), np.zeros((n, 1)), np.zeros((n, 1))
+    rhs = np.zeros_like(y)
+    sub[1:-1], dia[1:-1], sup[1:-1] = dx[1:], 2.0 * (dx[:-1] + dx[1:]), dx[:-1]
+    rhs[1:-1] = 3.0 * (dx[1:] * slope[:-1] + dx[:-1] * slope[1:])
+    d0, d1 = t[2] - t[0], t[-1] - t[-3]  # the end rows: third derivative continuous at t[1], t[-2]
+    dia[0], sup[0] = dx[1], d0
+    rhs[0] = ((dx[0] + 2.0 * d0) * dx[1] * slope[0] + dx[0] ** 2 * slope[1]) / d0
+    dia[-1], sub[-1] = dx[-2], d1
+    rhs[-1] = (dx[-1] ** 2 * slope[-2] + (2.0 * d1 + dx[-1]) * dx[-2] * slope[-1]) / d1
+    # Forward elimination, then back substitution (the Thomas algorithm), on Python floats: a
+    # loop over the knots of small-array operations cost 20x more.
+    lo, di, up = sub.ravel().tolist(), dia.ravel().tolist(), sup.ravel().tolist()
+    cp, den = [up[0] / di[0]], [di[0]]
+    for i in range(1, n):
+        den.append(di[i] - lo[i] * cp[-1])
+        cp.append(up[i] / den[-1])
+    s = np.empty_like(y)
+    for j in range(y.shape[1]):
+        r = rhs[:, j].tolist()
+        dp = [r[0] / den[0]]
+        for i in range(1, n):
+            dp.append((r[i] - lo[i] * dp[-1]) / den[i])
+        x = dp[-1]
+        out = [x]
+        for i in range(n - 2, -1, -1):
+            x = dp[i] - cp[i] * x
+            out.append(x)
+        s[:, j] = out[::-1]
+    # Each interval's cubic: c0 (t - t_i)^3 + c1 (t - t_i)^2 + s_i (t - t_i) + y_i.
+    tt = (s[:-1] + s[1:] - 2.0 * slope) / dx
+    c0, c1 = tt / dx, (slope - s[:-1]) / dx - tt
+    second = np.vstack([2.0 * c1, 6.0 * c0[-1:] * dx[-1:] + 2.0 * c1[-1:]])
+    return s, second, 6.0 * c0
+
 
 @dataclass(frozen=True)
 class NodeMotion:

@@ -19,7 +19,7 @@ from capaman_opt.limits import Limits, describe_violation
 from capaman_opt.model.model import Model
 from capaman_opt.nlp import Progress, ipopt_options
 from capaman_opt.quake.fit.kernel import build_counts
-from capaman_opt.quake.fit.nodes import phi_gamma
+from capaman_opt.quake.fit.nodes import not_a_knot, phi_gamma
 from capaman_opt.quake.fit.result import FitResult, finish, rest_result, rest_violations
 from capaman_opt.quake.fit.settings import FitSettings
 from capaman_opt.quake.fit.window import WindowNLP, bounds, inv, stage_params, window_nlp
@@ -348,12 +348,8 @@ def ik_reference(
     hi = limits.alpha_max if limits.alpha_max is not None else np.inf
     alpha = np.clip(alpha, lo, hi)
     tn = h * np.arange(alpha.shape[0])
-    if alpha.shape[0] >= 4:
-        from scipy.interpolate import CubicSpline  # here, not at import (scipy is slow to import)
-
-        sp = CubicSpline(tn, alpha, axis=0)
-        ad, add = sp(tn, 1), sp(tn, 2)
-        jerk = 6.0 * sp.c[0]  # the spline's constant third derivative on each interval
+    if alpha.shape[0] >= 4:  # the not-a-knot spline's derivatives (its jerk constant on each interval)
+        ad, add, jerk = not_a_knot(tn, alpha)
     else:
         ad, add, jerk = np.zeros_like(alpha), np.zeros_like(alpha), np.zeros((alpha.shape[0] - 1, 3))
     if limits.speed is not None:
