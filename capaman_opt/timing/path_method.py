@@ -306,10 +306,10 @@ class PathMethod:
         x = self._x_start(rv.layout, b0, x_start)
         if self.keep is None:
             self.keep = self._initial_keep(self._ratios(rv, np.asarray(rv.fn(x, p)).ravel(), lbg_all, ubg_all))
-        iters, secs = 0, 0.0
+        iters, secs, pn = 0, 0.0, None
         for rnd in range(SCREEN_ROUNDS):
             ipopt = self.tr.ipopt_options() if warm is None else {**self.tr.ipopt_options(), **WARM_START}
-            pn = path_nlp(self.grid, kind, self.flags, dur is not None, ipopt, keep=self.keep)
+            pn = path_nlp(self.grid, kind, self.flags, dur is not None, ipopt, keep=self.keep, base=pn)
             index = pn.index_in(rv.rows)
             lam = None if warm is None else (warm[0][index], warm[1])
             sol = self._solve_nlp(pn, kind, dur, x, progress, phase, True, iter0=iters, lam=lam)

@@ -208,6 +208,8 @@ class PathNLP:
     speed_bound : the speed limit at the nodes is a bound on b (constant-a grids).
     energy : the parameters include the torque-squared Gauss points' data.
     selected : screened family -> the indices of its rows in the family's whole (crank-major) layout.
+    hess : the Lagrangian's Hessian (``derivatives``' ``hess_lag``), for a screened NLP of more
+        rows to start from (None in a ``RowValues`` layout).
     """
 
     nlp: nlp.NLP | Layout
@@ -216,6 +218,7 @@ class PathNLP:
     speed_bound: bool = False
     energy: bool = False
     selected: dict = field(default_factory=dict)
+    hess: ca.Function | None = None
 
     def index_in(self, rows: nlp.Rows) -> np.ndarray:
         """The index of each of its rows among ``rows`` (the whole structure's, same families in the same order)."""
@@ -374,7 +377,18 @@ class _Builder:
 LINEAR_FAMILIES = frozenset({"torque", "speed", "accel", "peak_pos", "peak_neg", "peak_chain", "b_mid", "dynamics"})
 
 
-def derivatives(x: ca.SX, p: ca.SX, f: ca.SX, rows: nlp.Rows, linear_f: bool) -> dict:
+@dataclass
+class HessianBase:
+    """A built Hessian of the Lagrangian to extend (``derivatives``): ``hess`` of an NLP of the same
+    structure whose rows are a subset of the new one's, ``within[k]`` the new row that its row k
+    is, ``added`` (family -> positions in the family's block) the new NLP's rows it lacks."""
+
+    hess: ca.Function
+    within: np.ndarray
+    added: dict[str, np.ndarray]
+
+
+def derivatives(x: ca.SX, p: ca.SX, f: ca.SX, rows: nlp.Rows, linear_f: bool, base: HessianBase | None = None) -> dict:
     """``nlpsol`` options with the constraint Jacobian and the Lagrangian's Hessian built here.
 
     CasADi's own would differentiate the whole graph: the Jacobian by forward sweeps, as many
@@ -383,18 +397,29 @@ def derivatives(x: ca.SX, p: ca.SX, f: ca.SX, rows: nlp.Rows, linear_f: bool) ->
     gradient, by one reverse sweep), and the Hessian takes the nonlinear rows and the
     objective only: the same matrices, built several times faster. No multipliers of the
     parameters are needed (``calc_lam_p``).
+
+    ``base``: the Hessian of a screened NLP with fewer rows (the previous screening round's).
+    The Hessian is linear in the multipliers, so this one is that one's (of the rows they
+    share, and the objective) plus the Hessian of the rows added only: 0.1 s less to build.
     """
     g = rows.g()
     n = x.numel()
     lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", g.numel())
-    jac, lag = [], ca.SX(1, 1) if linear_f else lam_f * f
+    jac, lag = [], ca.SX(1, 1) if linear_f or base is not None else lam_f * f
     for fam in rows.families():
         s = rows.slice(fam)
         e = g[s.start : s.stop]
         jac.append(ca.gradient(e, x).T if e.numel() == 1 else ca.jacobian(e, x))
-        if fam not in LINEAR_FAMILIES:
+        if fam in LINEAR_FAMILIES:
+            continue
+        if base is None:
             lag = lag + ca.dot(lam_g[s.start : s.stop], e)
+        elif fam in base.added and base.added[fam].size:
+            k = [int(i) for i in base.added[fam]]
+            lag = lag + ca.dot(lam_g[s.start : s.stop][k], e[k])
     hess = ca.triu(ca.hessian(lag, x)[0]) if lag.nnz() else ca.SX(n, n)
+    if base is not None:
+        hess = hess + base.hess(x, p, lam_f, lam_g[[int(i) for i in base.within]])
     names = ["x", "p", "lam_f", "lam_g"]
     return {
         "calc_lam_p": False,
@@ -432,14 +457,40 @@ def _structure(grid: Grid, kind: str, flags: frozenset, duration_row: bool) -> _
     return PATH_NLPS.get(("symbols", grid.key(), kind, flags, duration_row), build)
 
 
-def _build(grid: Grid, kind: str, flags: frozenset, duration_row: bool, ipopt: dict, keep: Keep | None) -> PathNLP:
+def _build(grid: Grid, kind: str, flags: frozenset, duration_row: bool, ipopt: dict, keep: Keep | None,
+           base: PathNLP | None = None) -> PathNLP:  # fmt: skip
     st = _structure(grid, kind, flags, duration_row)
     bld, x, p, f = st.bld, st.x, st.p, st.f
     rows, selected = bld.rows(keep)
-    solver = nlp.NLP("timing", x, f, p, rows, ipopt, derivatives(x, p, f, rows, kind == "min_peak_torque"))
+    opts = derivatives(x, p, f, rows, kind == "min_peak_torque", _hessian_base(base, rows, selected))
+    solver = nlp.NLP("timing", x, f, p, rows, ipopt, opts)
     linear = bool(np.any(grid.types == LINEAR))
     energy = kind in ("min_torque_squared", "weighted")
-    return PathNLP(solver, bld.names, bld.ilin, speed_bound=not linear, energy=energy, selected=selected)
+    return PathNLP(solver, bld.names, bld.ilin, speed_bound=not linear, energy=energy, selected=selected,
+                   hess=opts["hess_lag"])  # fmt: skip
+
+
+def _hessian_base(base: PathNLP | None, rows: nlp.Rows, selected: dict) -> HessianBase | None:
+    """``base``'s Hessian as a start for an NLP of ``rows`` (its screened families' rows
+    ``selected``), when every row of ``base`` is one of them (else None: built from scratch)."""
+    if base is None or base.hess is None or list(base.nlp.rows.families()) != list(rows.families()):
+        return None
+    within, added = [], {}
+    for fam in rows.families():
+        s, old = rows.slice(fam), base.nlp.rows.slice(fam)
+        new_sel, old_sel = selected.get(fam), base.selected.get(fam)
+        if new_sel is None or old_sel is None:  # a family not screened: the same rows in both
+            if (new_sel is None) != (old_sel is None) or s.stop - s.start != old.stop - old.start:
+                return None
+            within.append(np.arange(s.start, s.stop))
+            added[fam] = np.zeros(0, int)
+            continue
+        pos = np.searchsorted(new_sel, old_sel)
+        if np.any(pos >= new_sel.size) or np.any(new_sel[np.minimum(pos, new_sel.size - 1)] != old_sel):
+            return None  # base has a row this NLP lacks
+        within.append(s.start + pos)
+        added[fam] = np.setdiff1d(np.arange(new_sel.size), pos, assume_unique=True)
+    return HessianBase(base.hess, np.concatenate(within) if within else np.zeros(0, int), added)
 
 
 @dataclass
@@ -482,15 +533,18 @@ def row_values(grid: Grid, kind: str, flags: frozenset, duration_row: bool) -> R
 
 
 def path_nlp(
-    grid: Grid, kind: str, flags: frozenset, duration_row: bool, ipopt: dict, keep: Keep | None = None
-) -> PathNLP:
+    grid: Grid, kind: str, flags: frozenset, duration_row: bool, ipopt: dict, keep: Keep | None = None,
+    base: PathNLP | None = None,
+) -> PathNLP:  # fmt: skip
     """The path-retiming NLP of a grid structure, built once (bounded cache).
 
     Decision variables (scaled by the parameter ``scale[0]`` so that they are O(1)): b at
     the nodes, then sigma_ddot at both ends of each linear-a interval, then the peak
     torque copies (min_peak_torque). Limits are bounds on the constraint rows (``lbg``,
     ``ubg``) and on b (the speed limit on constant-a grids), so they change without a rebuild.
-    ``keep`` (a ``Keep``) leaves out the limit rows it marks False (a screened NLP).
+    ``keep`` (a ``Keep``) leaves out the limit rows it marks False (a screened NLP); ``base``, a
+    screened NLP of the same structure with a subset of its rows (the previous screening round),
+    lends its Hessian (the same NLP either way: the cache does not tell them apart).
     """
     key = (grid.key(), kind, flags, duration_row, tuple(sorted(ipopt.items())), keep_key(keep))
-    return PATH_NLPS.get(key, lambda: _build(grid, kind, flags, duration_row, ipopt, keep))
+    return PATH_NLPS.get(key, lambda: _build(grid, kind, flags, duration_row, ipopt, keep, base))

@@ -219,6 +219,18 @@ def test_the_nlps_own_derivatives_are_casadis(model: Model, kind: str, lim: Limi
     whole, screened = bld.rows()[0], bld.rows(keep)[0]
     for rows in (whole, screened):
         _same_derivatives(x, p, f, rows, kind, rng)
+    # A later screening round (more rows kept): its Hessian is the smaller NLP's plus the added rows'.
+    more = {fam: k | (rng.random(k.shape) < 0.3) for fam, k in keep.items()}
+    (rows1, sel1), (rows2, sel2) = bld.rows(keep), bld.rows(more)
+    hess1 = path_nlp.derivatives(x, p, f, rows1, kind == "min_peak_torque")["hess_lag"]
+    smaller = path_nlp.PathNLP(path_nlp.Layout(int(x.numel()), rows1), selected=sel1, hess=hess1)
+    base = path_nlp._hessian_base(smaller, rows2, sel2)
+    assert base is not None and sum(a.size for a in base.added.values()) > 0
+    _same_derivatives(x, p, f, rows2, kind, rng, base)
+    # The other way round (the base holds rows the new NLP lacks) it is built from scratch.
+    hess2 = path_nlp.derivatives(x, p, f, rows2, kind == "min_peak_torque")["hess_lag"]
+    larger = path_nlp.PathNLP(path_nlp.Layout(int(x.numel()), rows2), selected=sel2, hess=hess2)
+    assert path_nlp._hessian_base(larger, rows1, sel1) is None
     # Each screened row is the whole NLP's row of the family, crank and point it says it is.
     xv, pv = rng.uniform(0.5, 2.0, x.numel()), rng.uniform(0.5, 2.0, p.numel())
     gw, gs = (np.array(ca.Function("g", [x, p], [r.g()])(xv, pv)).ravel() for r in (whole, screened))
@@ -228,8 +240,8 @@ def test_the_nlps_own_derivatives_are_casadis(model: Model, kind: str, lim: Limi
         assert gs[k] == at[(i.family, i.crank, i.point)]
 
 
-def _same_derivatives(x, p, f, rows, kind: str, rng) -> None:
-    mine = path_nlp.derivatives(x, p, f, rows, kind == "min_peak_torque")
+def _same_derivatives(x, p, f, rows, kind: str, rng, base=None) -> None:
+    mine = path_nlp.derivatives(x, p, f, rows, kind == "min_peak_torque", base)
     g = rows.g()
     lam_f, lam_g = ca.SX.sym("lf"), ca.SX.sym("lg", g.numel())
     ref_jac = ca.Function("j", [x, p], [ca.jacobian(g, x)])
