@@ -257,6 +257,20 @@ def run_check_e2e(print_line: Callable[[str], None], quick: bool) -> None:
         )
 
 
+def _wait_for_background_builds(print_line: Callable[[str], None], limit_s: float = 600.0) -> float:
+    """Wait while a fit's background compile (the -O1 Hessian kernel, for later runs) is under way: timed
+    runs beside a compiler would measure the compiler, with the -O0 kernel. Returns the seconds waited."""
+    from capaman_opt.model import compiled
+
+    t0 = time.perf_counter()
+    if compiled.building():
+        print_line("quake fit end to end: waiting for the background -O1 build of the fit's Hessian kernel "
+                   "(first fit on this machine) before timing")  # fmt: skip
+    while compiled.building() and time.perf_counter() - t0 < limit_s:
+        time.sleep(0.5)
+    return time.perf_counter() - t0
+
+
 def run_fit_e2e(print_line: Callable[[str], None], quick: bool) -> None:
     """``quake fit`` from the shell: the shipped 10 s window cached vs cold; (full) the whole 90 s record.
 
@@ -278,10 +292,13 @@ def run_fit_e2e(print_line: Callable[[str], None], quick: bool) -> None:
         cold_env = {"CAPAMAN_OPT_CACHE": f"{tmp}/cache", "CAPAMAN_OPT_BACKGROUND_COMPILE": "0"}
         t_cold, _, _ = _cli(args, cold_env)
         _cli(args)
+        waited = _wait_for_background_builds(print_line)
         t, mb, code = _cli(args, repeat=2)
         print_line(
             f"quake fit end to end: El Centro 180, {what}: {t:.2f} s, {mb:.0f} MB (target 5 s) with the compiled "
-            f"problems cached; cold cache {t_cold:.1f} s ({t_cold / t:.1f}x); exit {code}"
+            f"problems cached; cold cache {t_cold:.1f} s ({t_cold / t:.1f}x)"
+            + (f"; {waited:.0f} s waited for the background build first" if waited >= 1 else "")
+            + f"; exit {code}"
         )
         if not FORTUNA.is_file():
             print_line("quake fit end to end: the whole 90 s record: skipped (no 90 s ground motion in the package)")

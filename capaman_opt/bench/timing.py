@@ -36,6 +36,7 @@ import numpy as np
 
 from capaman_opt import timing as T
 from capaman_opt.limits import Limits
+from capaman_opt.model import compiled
 from capaman_opt.model.model import Model
 from capaman_opt.timing.cache import PATH_NLPS
 
@@ -58,6 +59,7 @@ def _solve_once(model: Model, path: T.CrankPath, lim: Limits, n: int, kind: str,
     dur = None if kind == "min_time" else (1.0, 1.0)
     pb = T.TimingProblem(path, lim, T.Objective(kind), duration=None if dur is None else 1.0, model=model)
     method = T.PathMethod(pb, T.Transcription(grid_points=n, min_time=solver))
+    built = compiled.built_count()
     t0 = time.perf_counter()
     method.prepare()  # the grid and the path coefficients at its constraint points
     if kind == "min_torque_squared":
@@ -66,7 +68,8 @@ def _solve_once(model: Model, path: T.CrankPath, lim: Limits, n: int, kind: str,
     _, start = method.initial(1.0 if dur else 0.6)  # the paper's timing: the start and the scale
     sol = method.solve(kind, dur, start, None, kind)
     again = method.solve(kind, dur, start, None, kind)
-    return {"data": data, "build": sol.build_s, "solve": sol.solve_s, "repeat": again.solve_s, "sol": sol}
+    return {"data": data, "build": sol.build_s, "solve": sol.solve_s, "repeat": again.solve_s, "sol": sol,
+            "compiled": compiled.built_count() - built}  # fmt: skip
 
 
 def _best(model: Model, path: T.CrankPath, lim: Limits, n: int, kind: str, solver: str = "auto") -> dict:
@@ -74,6 +77,7 @@ def _best(model: Model, path: T.CrankPath, lim: Limits, n: int, kind: str, solve
     runs = [_solve_once(model, path, lim, n, kind, solver) for _ in range(REPEATS)]
     best = {k: min(r[k] for r in runs) for k in ("data", "solve", "repeat")}
     best["build"] = runs[0]["build"]
+    best["compiled"] = runs[0]["compiled"]
     best["sol"] = runs[0]["sol"]
     return best
 
@@ -206,7 +210,11 @@ def _targets(print_line: Callable[[str], None], keep: dict, topp: dict | None, q
     """Each target of the timing work beside its anchor (ratio < 1: ours faster)."""
     n = max(k[0] for k in keep)
     mt = keep[(n, "min_time", "auto")]
-    load = keep[(min(k[0] for k in keep), "min_time", "auto")]["build"]  # the sweeps, loaded at first use
+    first = keep[(min(k[0] for k in keep), "min_time", "auto")]
+    load = first["build"]  # the sweeps, loaded at first use
+    # compiled in this run: the machine's cache was cold (a second bench loads them in milliseconds)
+    loading = ("compiling the sweeps: the cache was cold, once per machine" if first["compiled"]
+               else "loading the compiled sweeps, once per process")  # fmt: skip
     ipopt = keep.get((n, "min_time", "ipopt"))
     if topp is not None:
         ours, theirs = 1e3 * mt["solve"], 1e3 * topp["solve"]
@@ -218,8 +226,8 @@ def _targets(print_line: Callable[[str], None], keep: dict, topp: dict | None, q
         ours = 1e3 * (load + mt["data"] + mt["solve"])
         theirs = 1e3 * (topp["setup"] + topp["solve"])
         print_line(
-            f"timing: target build + data + solve N = {n}: capaman_opt {ours:.1f} ms ({1e3 * load:.1f} loading the "
-            f"compiled sweeps, once per process + {1e3 * mt['data']:.1f} + {1e3 * mt['solve']:.1f}) vs TOPP-RA "
+            f"timing: target build + data + solve N = {n}: capaman_opt {ours:.1f} ms ({1e3 * load:.1f} {loading}"
+            f" + {1e3 * mt['data']:.1f} + {1e3 * mt['solve']:.1f}) vs TOPP-RA "
             f"setup + solve {theirs:.1f} ms (ratio {ours / theirs:.2f}, goal <= 1 and <= 200 ms)"
         )
     for kind in ("min_time", "min_torque_squared"):

@@ -181,6 +181,22 @@ def compile_functions(funs: list, opts: list | None = None, reverse: list | None
     return out
 
 
+_BUILT = [0]  # libraries this process compiled (not loaded from the cache)
+
+
+def built_count() -> int:
+    """How many libraries this process has compiled so far (the benchmarks tell a cold cache by it)."""
+    return _BUILT[0]
+
+
+def building() -> list[Path]:
+    """The background builds (``compile_later``) under way in the cache: their marker folders."""
+    try:
+        return sorted(p for p in cache_dir().glob(".building-*") if p.is_dir())
+    except OSError:
+        return []
+
+
 def _build_all(jobs: list) -> dict:
     """Compile (lib, source, opt) jobs, as many compilers at once as there are cores; {lib: error} of failures."""
     errors: dict = {}
@@ -201,6 +217,7 @@ def _build_all(jobs: list) -> dict:
                 errors[lib] = f"{compiler()} failed: {err.strip()[-400:]}"
             else:
                 os.replace(out, lib)
+                _BUILT[0] += 1
                 log.info("compiled %s into %s", lib.stem, lib.parent)
         except (OSError, subprocess.SubprocessError) as e:
             errors[lib] = str(e)
@@ -231,6 +248,7 @@ def cached(fun: ca.Function, opt: str = "-O2", reverse: bool = False) -> ca.Func
     return ca.external(fun.name(), str(lib)) if lib.is_file() else None
 
 
+_DETACHED: list[subprocess.Popen] = []  # the background builds, kept: dropping a running Popen warns
 STALE_BUILD_S = 3600.0  # a background build's marker older than this is taken as abandoned
 
 
@@ -259,10 +277,10 @@ def compile_later(fun: ca.Function, opt: str = "-O2", reverse: bool = False) -> 
     out = marker / lib.name
     cmd = " ".join(shlex.quote(str(a)) for a in [compiler(), *_flags(opt), "-o", out, marker / "f.c", "-lm"])
     script = f"{cmd} && mv -f {shlex.quote(str(out))} {shlex.quote(str(lib))}; rm -rf {shlex.quote(str(marker))}"
-    subprocess.Popen(
+    _DETACHED.append(subprocess.Popen(
         ["nice", "-n", "10", "sh", "-c", script] if shutil.which("nice") else ["sh", "-c", script],
         stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
-    )  # fmt: skip
+    ))  # fmt: skip
     log.info("compiling %s at %s in the background for later runs", lib.stem, opt)
     return True
 

@@ -37,15 +37,18 @@ def test_a_second_process_loads_the_library_without_compiling(tmp_path: Path) ->
     env = {**os.environ, "CAPAMAN_OPT_CACHE": str(tmp_path)}
     code = (
         "import numpy as np; from capaman_opt import Model; m = Model(); "
-        "print(m.torques(np.full((4, 3), 1.2), np.zeros((4, 3)), np.zeros((4, 3)))[0, 0])"
+        "print(m.torques(np.full((4, 3), 1.2), np.zeros((4, 3)), np.zeros((4, 3)))[0, 0]); "
+        "from capaman_opt.model import compiled; print(compiled.built_count())"
     )
     first = _run(code, env)
     assert first.returncode == 0, first.stderr
+    assert first.stdout.split()[-1] == "1"  # this process compiled the torque library
     libs = sorted(tmp_path.glob("*.so"))
     assert [p.name.split("_")[0] for p in libs] == ["tau"]
     stamp = libs[0].stat().st_mtime_ns
     second = _run(code, env)
-    assert second.returncode == 0 and second.stdout == first.stdout
+    assert second.returncode == 0 and second.stdout.split()[0] == first.stdout.split()[0]
+    assert second.stdout.split()[-1] == "0"  # loaded, not compiled
     assert sorted(tmp_path.glob("*.so")) == libs and libs[0].stat().st_mtime_ns == stamp
     assert not list(tmp_path.glob("tmp*"))  # no half-written library left behind
 
@@ -69,3 +72,26 @@ def test_jit_off_by_environment(tmp_path: Path) -> None:
     env = {**os.environ, "CAPAMAN_OPT_JIT": "0", "CAPAMAN_OPT_CACHE": str(tmp_path)}
     res = _run("from capaman_opt import Model; print(Model().compiled)", env)
     assert res.stdout.strip() == "False" and not list(tmp_path.iterdir())
+
+
+def test_a_background_build_is_seen_until_its_library_appears(tmp_path: Path, monkeypatch) -> None:
+    import time
+
+    import casadi as ca
+
+    monkeypatch.setenv("CAPAMAN_OPT_CACHE", str(tmp_path))
+    x = ca.SX.sym("x", 2)
+    fun = ca.Function("bg_probe", [x], [ca.sin(x) * x[0]])
+    assert compiled.building() == []
+    assert compiled.compile_later(fun, "-O1")
+    assert [p.name for p in compiled.building()] == [f".building-{compiled.library_path(fun, '-O1').name}"]
+    assert not compiled.compile_later(fun, "-O1")  # one build per library at a time
+    t0 = time.time()
+    while compiled.building() and time.time() - t0 < 120:
+        time.sleep(0.1)
+    assert compiled.building() == []
+    for proc in compiled._DETACHED:  # the shell ends just after removing its marker
+        proc.wait(timeout=30)
+    lib = compiled.cached(fun, "-O1")
+    assert lib is not None
+    np.testing.assert_allclose(lib(ca.DM([0.5, 1.0])).full().ravel(), np.sin([0.5, 1.0]) * 0.5, rtol=1e-15)
