@@ -257,18 +257,16 @@ def run_check_e2e(print_line: Callable[[str], None], quick: bool) -> None:
         )
 
 
-def _wait_for_background_builds(print_line: Callable[[str], None], limit_s: float = 600.0) -> float:
+def _wait_for_background_builds(print_line: Callable[[str], None]) -> float:
     """Wait while a fit's background compile (the -O1 Hessian kernel, for later runs) is under way: timed
     runs beside a compiler would measure the compiler, with the -O0 kernel. Returns the seconds waited."""
     from capaman_opt.model import compiled
 
-    t0 = time.perf_counter()
-    if compiled.building():
-        print_line("quake fit end to end: waiting for the background -O1 build of the fit's Hessian kernel "
-                   "(first fit on this machine) before timing")  # fmt: skip
-    while compiled.building() and time.perf_counter() - t0 < limit_s:
-        time.sleep(0.5)
-    return time.perf_counter() - t0
+    if not compiled.building():
+        return 0.0
+    print_line("quake fit end to end: waiting for the background -O1 build of the fit's Hessian kernel "
+               "(first fit on this machine) before timing")  # fmt: skip
+    return compiled.wait_for_builds()
 
 
 def run_fit_e2e(print_line: Callable[[str], None], quick: bool) -> None:

@@ -19,6 +19,7 @@ goes through these libraries.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import hashlib
 import logging
@@ -189,14 +190,6 @@ def built_count() -> int:
     return _BUILT[0]
 
 
-def building() -> list[Path]:
-    """The background builds (``compile_later``) under way in the cache: their marker folders."""
-    try:
-        return sorted(p for p in cache_dir().glob(".building-*") if p.is_dir())
-    except OSError:
-        return []
-
-
 def _build_all(jobs: list) -> dict:
     """Compile (lib, source, opt) jobs, as many compilers at once as there are cores; {lib: error} of failures."""
     errors: dict = {}
@@ -248,8 +241,36 @@ def cached(fun: ca.Function, opt: str = "-O2", reverse: bool = False) -> ca.Func
     return ca.external(fun.name(), str(lib)) if lib.is_file() else None
 
 
-_DETACHED: list[subprocess.Popen] = []  # the background builds, kept: dropping a running Popen warns
+_DETACHED: list[subprocess.Popen] = []  # this process's background builds, kept: dropping a running Popen warns
 STALE_BUILD_S = 3600.0  # a background build's marker older than this is taken as abandoned
+BUILD_MARKER = ".building-"  # + the library's name: the folder a background build works in
+
+
+def _marker(lib: Path) -> Path:
+    return cache_dir() / f"{BUILD_MARKER}{lib.name}"
+
+
+def building() -> list[Path]:
+    """The background builds (``compile_later``, of any process) under way in the cache: their marker folders
+    (abandoned ones, older than ``STALE_BUILD_S``, left out)."""
+    now = time.time()
+    try:
+        return sorted(p for p in cache_dir().glob(f"{BUILD_MARKER}*")
+                      if p.is_dir() and now - p.stat().st_mtime <= STALE_BUILD_S)  # fmt: skip
+    except OSError:
+        return []
+
+
+def wait_for_builds(limit_s: float = 600.0, poll_s: float = 0.2) -> float:
+    """Wait until no background build is under way (this process's ended, no other's marker left), at
+    most ``limit_s``; the seconds waited."""
+    t0 = time.perf_counter()
+    for proc in _DETACHED:
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            proc.wait(timeout=max(0.0, limit_s - (time.perf_counter() - t0)))
+    while building() and time.perf_counter() - t0 < limit_s:
+        time.sleep(poll_s)
+    return time.perf_counter() - t0
 
 
 def compile_later(fun: ca.Function, opt: str = "-O2", reverse: bool = False) -> bool:
@@ -265,7 +286,7 @@ def compile_later(fun: ca.Function, opt: str = "-O2", reverse: bool = False) -> 
     lib = library_path(fun, opt, reverse)
     if lib.is_file():
         return False
-    marker = cache_dir() / f".building-{lib.name}"
+    marker = _marker(lib)
     try:
         cache_dir().mkdir(parents=True, exist_ok=True)
         if marker.is_dir() and time.time() - marker.stat().st_mtime > STALE_BUILD_S:

@@ -75,8 +75,6 @@ def test_jit_off_by_environment(tmp_path: Path) -> None:
 
 
 def test_a_background_build_is_seen_until_its_library_appears(tmp_path: Path, monkeypatch) -> None:
-    import time
-
     import casadi as ca
 
     monkeypatch.setenv("CAPAMAN_OPT_CACHE", str(tmp_path))
@@ -86,12 +84,20 @@ def test_a_background_build_is_seen_until_its_library_appears(tmp_path: Path, mo
     assert compiled.compile_later(fun, "-O1")
     assert [p.name for p in compiled.building()] == [f".building-{compiled.library_path(fun, '-O1').name}"]
     assert not compiled.compile_later(fun, "-O1")  # one build per library at a time
-    t0 = time.time()
-    while compiled.building() and time.time() - t0 < 120:
-        time.sleep(0.1)
+    assert compiled.wait_for_builds(120.0) < 120.0
     assert compiled.building() == []
-    for proc in compiled._DETACHED:  # the shell ends just after removing its marker
-        proc.wait(timeout=30)
     lib = compiled.cached(fun, "-O1")
     assert lib is not None
     np.testing.assert_allclose(lib(ca.DM([0.5, 1.0])).full().ravel(), np.sin([0.5, 1.0]) * 0.5, rtol=1e-15)
+
+
+def test_an_abandoned_build_marker_is_not_a_build_under_way(tmp_path: Path, monkeypatch) -> None:
+    monkeypatch.setenv("CAPAMAN_OPT_CACHE", str(tmp_path))
+    old, new = tmp_path / ".building-old.so", tmp_path / ".building-new.so"
+    old.mkdir()
+    new.mkdir()
+    two_hours_ago = old.stat().st_mtime - 7200
+    os.utime(old, (two_hours_ago, two_hours_ago))
+    assert compiled.building() == [new]
+    new.rmdir()
+    assert compiled.wait_for_builds(5.0) < 1.0  # the abandoned one is not waited for
