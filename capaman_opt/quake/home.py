@@ -193,12 +193,17 @@ def axis_rooms(model: Model, limits: Limits, rays: Sequence[Ray], *, ik_cond_max
     if cache is None:
         cache = _ROOMS[model] = BoundedCache(ROOM_CACHE_SIZE)
     keys = [(limits, float(ik_cond_max), r) for r in rays]
+    # The known rooms are read before the new ones go in: storing those may evict rooms this call
+    # found (the cache is bounded), which must still be this call's answer (a room read back from
+    # the cache after the insertions came back NaN, and the home then depended on what was solved before).
+    out = np.array([cache.get(k, lambda: math.nan) if k in cache else math.nan for k in keys])
     todo = [i for i, k in enumerate(keys) if k not in cache]
     if todo:
         fresh = _ray_rooms(model, limits, [rays[i] for i in todo], ik_cond_max)
         for i, v in zip(todo, fresh, strict=True):
+            out[i] = float(v)
             cache.get(keys[i], lambda v=v: float(v))
-    return np.array([cache.get(k, lambda: math.nan) for k in keys])
+    return out
 
 
 def known_rooms(model: Model, limits: Limits, ik_cond_max: float = IK_COND_MAX) -> dict[Ray, float]:

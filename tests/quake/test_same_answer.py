@@ -1,0 +1,228 @@
+"""Same answer every time: a survey's table does not depend on the order of its files, the number of
+workers or a resumption, every row is ``quake check``'s answer for its set, and a home pose does not
+depend on what the process chose before.
+
+The surveys run over every record set of ``tests/data/records`` and ``tests/data/peer_download``
+(13 sets: one, two and three components, one set that cannot be mapped), with both scale
+searches, on the first 10 s of each record (``--record-window``) so that the five surveys and
+the thirteen checks take about a minute and a half on two shared cores. The disk caches are on,
+in a folder private to this module, so that what one run leaves there meets the next.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import random
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from testdata import RECORDS, ROOT
+
+from capaman_opt.cli import main
+from capaman_opt.io import catalogue as cat
+from capaman_opt.io import rooms
+from capaman_opt.model.model import Model
+from capaman_opt.quake import home
+from capaman_opt.quake.defaults import DEFAULT_LIMITS
+
+PEER = ROOT / "tests" / "data" / "peer_download"
+OPTIONS = ["--length-scale", "0.05", "--record-window", "0,10"]
+
+
+def _files() -> list[str]:
+    """Every record file of the two test folders (the DT2 companions stay beside their AT2)."""
+    found = [*RECORDS.glob("*.AT2"), *RECORDS.glob("*.v2"), *PEER.glob("*.AT2")]
+    return sorted(str(p) for p in found)
+
+
+def _orders() -> dict[str, list[str]]:
+    files = _files()
+    shuffled = list(files)
+    random.Random(18).shuffle(shuffled)
+    return {"sorted": files, "reversed": files[::-1], "shuffled": shuffled}
+
+
+@pytest.fixture(scope="module")
+def surveys(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """survey.csv of five runs: three file orders, 0, 1 and 2 workers, and a resumed run."""
+    base = tmp_path_factory.mktemp("same_answer")
+    orders = _orders()
+    runs = {"sorted_w0": ("sorted", "0"), "reversed_w1": ("reversed", "1"), "shuffled_w2": ("shuffled", "2"),
+            "sorted_w2": ("sorted", "2")}  # fmt: skip
+    out: dict[str, Path] = {}
+    with pytest.MonkeyPatch.context() as mp:
+        mp.delenv("CAPAMAN_OPT_ROOMS_CACHE", raising=False)  # the disk caches on (the workers inherit it)
+        mp.delenv("CAPAMAN_OPT_PROCESSED_CACHE", raising=False)
+        for name, (order, workers) in runs.items():
+            d = base / name
+            assert main(["quake", "survey", *orders[order], *OPTIONS, "--workers", workers, "--out", str(d)]) == 0
+            out[name] = d
+        # a run killed part way: half of its rows were saved; the same command computes the rest
+        d = base / "resumed"
+        assert main(["quake", "survey", *orders["reversed"], *OPTIONS, "--workers", "0", "--out", str(d)]) == 0
+        kept = sorted((d / "rows").glob("*.json"))
+        for f in kept[::2]:
+            f.unlink()
+        (d / "survey.csv").unlink()
+        assert main(["quake", "survey", *orders["shuffled"], *OPTIONS, "--workers", "2", "--out", str(d)]) == 0
+        doc = json.loads((d / "survey.json").read_text())
+        assert 0 < doc["totals"]["reused"] < doc["totals"]["sets"]
+        out["resumed"] = d
+        # every set checked alone, in this process (whatever it did before)
+        for r in cat.read_survey_csv(out["sorted_w0"] / "survey.csv"):
+            files = r["record"].split(";")
+            code = main(["quake", "check", *files, *OPTIONS, "--out", str(base / "check" / r["set"])])
+            out[f"check:{r['set']}"] = base / "check" / r["set"]
+            assert code in (0, 2, 3)
+    return out
+
+
+def test_survey_csv_is_byte_identical_across_orders_workers_and_resumption(surveys: dict[str, Path]) -> None:
+    texts = {k: (d / "survey.csv").read_bytes() for k, d in surveys.items() if not k.startswith("check:")}
+    ref = texts["sorted_w0"]
+    rows = cat.read_survey_csv(surveys["sorted_w0"] / "survey.csv")
+    assert len(rows) == 13 and sum(r["status"] == "ok" for r in rows) == 12
+    assert [r["set"] for r in rows] == sorted(r["set"] for r in rows)
+    for k, t in texts.items():
+        assert t == ref, f"{k}: survey.csv differs from sorted_w0's"
+
+
+def _cell(v: object) -> str:
+    """A value as survey.csv writes it: shortest round-trip decimals, true/false, empty for none."""
+    if v is None:
+        return ""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    return repr(float(v)) if isinstance(v, float) else str(v)
+
+
+def test_every_row_is_the_single_check_of_its_set(surveys: dict[str, Path]) -> None:
+    rows = cat.read_survey_csv(surveys["sorted_w0"] / "survey.csv")
+    doc = json.loads((surveys["sorted_w0"] / "survey.json").read_text())
+    details = {r["set"]: r["details"] for r in doc["rows"]}
+    compared = 0
+    for row in rows:
+        d = surveys[f"check:{row['set']}"]
+        if row["status"] != "ok":
+            assert not (d / "report.json").exists(), row["set"]  # the check refused the same input
+            continue
+        rep = json.loads((d / "report.json").read_text())
+        lim = rep["limits"]
+        want = {
+            "feasible": rep["feasible"],
+            "max_length_scale": rep["max_length_scale"],
+            "min_time_scale": rep["min_time_scale"],
+            "length_scale": rep["similitude"]["length_scale"],
+            "time_scale": rep["similitude"]["time_scale"],
+            "pga_mps2": max(p["accel_mps2"] for p in rep["processing"]["record_peaks"].values()),
+            "pgd_m": max(p["disp_m"] for p in rep["processing"]["record_peaks"].values()),
+        }
+        if not rep["unreachable"]:
+            want.update(peak_torque_Nm=lim["torque"]["peak"], peak_speed_degps=lim["speed"]["peak"],
+                        peak_stroke_m=lim["stroke"]["peak"])  # fmt: skip
+        for k, v in want.items():
+            assert row[k] == _cell(v), f"{row['set']} {k}: survey {row[k]}, check {_cell(v)}"
+        assert details[row["set"]]["home_alpha_deg"] == rep["home"]["alpha_deg"], row["set"]
+        compared += 1
+    assert compared == 12
+
+
+# --------------------------------------------------------------------------- the home, whatever came before
+SETS = [
+    (("x",), {"x": 0.3}),
+    (("z",), {"z": 0.02}),
+    (("y",), {"y": 0.1}),
+    (("x", "y"), {"x": 0.2, "y": 0.05}),
+    (("x", "z"), {"x": 0.1, "z": 0.04}),
+    (("x", "y", "z"), {"x": 0.11, "y": 0.25, "z": 0.03}),
+    (("x", "y", "z"), {"x": 0.5, "y": 0.02, "z": 0.01}),
+    (("y", "z"), {"y": 0.07, "z": 0.07}),
+]
+
+_FRESH = """
+import json, sys
+from capaman_opt.model.model import Model
+from capaman_opt.quake import home
+from capaman_opt.quake.defaults import DEFAULT_LIMITS
+sets = json.loads(sys.argv[1])
+out = []
+for axes, demand in sets:  # each in a process of its own would be slower and no fresher: nothing is cached yet
+    home._ROOMS.clear()
+    h = home.choose_home(Model(), DEFAULT_LIMITS, axes, demand)
+    out.append({"alpha": [a.hex() for a in h.alpha.tolist()],
+                "room": {a: {k: v.hex() for k, v in r.items()} for a, r in h.room.items()}})
+print(json.dumps(out))
+"""
+
+
+@pytest.fixture(scope="module")
+def fresh_homes() -> list[dict]:
+    """The home of each of SETS chosen in a fresh process, with nothing solved before it."""
+    res = subprocess.run([sys.executable, "-c", _FRESH, json.dumps(SETS)], capture_output=True, text=True,
+                         check=True, cwd=ROOT)  # fmt: skip
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+class _Motion:
+    """What ``resolve_home`` asks of a record: its axes and its peak displacements."""
+
+    def __init__(self, axes: tuple[str, ...], demand: dict[str, float]) -> None:
+        self.axes = list(axes)
+        self._demand = demand
+
+    def peaks(self) -> dict[str, dict[str, float]]:
+        return {a: {"disp_m": self._demand[a], "vel_mps": 1.0, "accel_mps2": 1.0} for a in self.axes}
+
+
+@pytest.fixture(scope="module")
+def shared_model() -> Model:
+    return Model()
+
+
+@pytest.fixture(scope="module")
+def rooms_folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """One disk cache for every example: what earlier examples stored there meets the later ones."""
+    return tmp_path_factory.mktemp("rooms_seq")
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(before=st.lists(st.integers(0, len(SETS) - 1), min_size=1, max_size=5), which=st.integers(0, len(SETS) - 1),
+       room_cache=st.sampled_from([16, 64, 300, 2048]))  # fmt: skip
+def test_a_home_does_not_depend_on_the_sets_chosen_before(
+    before: list[int], which: int, room_cache: int, fresh_homes: list[dict], shared_model: Model,
+    rooms_folder: Path, monkeypatch: pytest.MonkeyPatch,
+) -> None:  # fmt: skip
+    """Any sequence of other sets, through the check's own path (rooms in memory, bounded, and on
+    disk), with a cache small enough to evict what a search is using: the same home, bit for bit."""
+    monkeypatch.setattr(home, "ROOM_CACHE_SIZE", room_cache)
+    monkeypatch.setenv("CAPAMAN_OPT_CACHE", str(rooms_folder))
+    monkeypatch.delenv("CAPAMAN_OPT_ROOMS_CACHE", raising=False)
+    home._ROOMS.pop(shared_model, None)
+    for i in [*before, which]:
+        axes, demand = SETS[i]
+        h = rooms.resolve_home(_Motion(axes, demand), shared_model, DEFAULT_LIMITS, None)
+    ref = fresh_homes[which]
+    assert [a.hex() for a in h.alpha.tolist()] == ref["alpha"]
+    assert {a: {k: v.hex() for k, v in r.items()} for a, r in h.room.items()} == ref["room"]
+
+
+def test_rooms_found_in_the_cache_stay_the_answer_when_new_rooms_evict_them(shared_model: Model,
+                                                                          monkeypatch: pytest.MonkeyPatch) -> None:
+    """The bug the property test found first: a full cache, one known ray and one new ray in a call."""
+    monkeypatch.setattr(home, "ROOM_CACHE_SIZE", 4)
+    home._ROOMS.pop(shared_model, None)
+    r1, r2 = (home.Ray((a, a, a), "x", 1.0) for a in (math.radians(60), math.radians(61)))
+    alone = home.axis_rooms(shared_model, DEFAULT_LIMITS, [r1, r2])
+    home._ROOMS.pop(shared_model, None)
+    first = home.axis_rooms(shared_model, DEFAULT_LIMITS, [r1])
+    fill = [home.Ray((a, a, a), "x", 1.0) for a in np.radians([40.0, 41.0, 42.0])]
+    home.axis_rooms(shared_model, DEFAULT_LIMITS, fill)  # r1 is now the least recently used of a full cache
+    both = home.axis_rooms(shared_model, DEFAULT_LIMITS, [r1, r2])
+    assert np.all(np.isfinite(both))
+    assert both.tolist() == alone.tolist() and both[0] == first[0]
