@@ -266,8 +266,8 @@ def _cell(v: Any) -> str:
         return ""
     if isinstance(v, bool):
         return "true" if v else "false"
-    if isinstance(v, float):
-        return repr(v) if math.isfinite(v) else ""
+    if isinstance(v, float):  # float(): a NumPy scalar's repr names its type
+        return repr(float(v)) if math.isfinite(v) else ""
     return str(v)
 
 

@@ -181,12 +181,15 @@ def group_sets(infos: Sequence[FileInfo], by: str = "station") -> list[RecordSet
 
     Files group when they sit in the same folder and their headers name the same event
     and station (:func:`event_station`); a file whose header names neither, or that
-    could not be read, is a set alone. Sets come in the order of their first file; a
-    set's id is its file's stem, or the stems' common prefix (trailing separators cut).
-    Every channel of every file is taken, on the default axes (or the run's ``axes``).
+    could not be read, is a set alone. The files are taken in the order of their paths,
+    whatever order they were given in, so that the sets, their ids and their components'
+    order do not depend on it: sets come in the order of their first file; a set's id is
+    its file's stem, or the stems' common prefix (trailing separators cut), made unique in
+    that order. Every channel of every file is taken, on the default axes (or the run's ``axes``).
     """
     if by not in ("station", "file"):
         raise InputError(f"unknown grouping {by!r}; expected 'station' or 'file'", key="group")
+    infos = sorted(infos, key=lambda f: (f.file, f.shown))
     groups: OrderedDict[Any, list[FileInfo]] = OrderedDict()
     for i, f in enumerate(infos):
         ev, st = event_station(f.description, f.components[0] if f.components else "") if not f.error else ("", "")

@@ -9,10 +9,10 @@ resume) or "exception" (computed again on resume), and the message in ``error``.
 
 Per worker process, what does not depend on the record is made once per run key
 (:func:`worker_setup`, a bounded module-level cache): the problem file as the quake
-reader needs it, the ``Model`` (its compiled Functions and mapped caches), and the
-default home pose of each one-axis set (``choose_home`` with one mapped axis maximises
-that axis' room, which does not depend on the record: ``quake check``'s own choice). Sets
-with several axes choose their home per record, as ``quake check`` does.
+reader needs it and the ``Model`` (its compiled Functions). Everything else is the check's
+own path, so that a row is ``quake check`` of its set whatever the worker did before: the
+home is chosen per set as the check chooses it (its rooms may come from the rooms caches,
+which hold only what is solved again bit for bit).
 
 Extra figures beyond the report: the peaks of the record as read (integrated from rest,
 unprocessed) against the processed ones; the binding limit of each scale search, by one
@@ -27,7 +27,7 @@ import os
 import time
 import traceback
 from collections import OrderedDict
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -35,7 +35,7 @@ import numpy as np
 
 from capaman_opt.errors import InputError
 from capaman_opt.limits import DEG
-from capaman_opt.quake.home import HomeChoice, choose_home
+from capaman_opt.quake.home import HomeChoice
 from capaman_opt.quake.mapping import to_platform
 from capaman_opt.quake.processing import Similitude, integrate
 from capaman_opt.quake.ramp import checked
@@ -48,11 +48,10 @@ _MOTOR = ("torque", "speed", "torque_speed")
 
 @dataclass
 class WorkerSetup:
-    """A worker process's set-up for one run key: the problem as parsed, the Model, one-axis homes."""
+    """A worker process's set-up for one run key: the problem as parsed and the Model."""
 
     problem: Any
     model: Any = None
-    homes: dict[tuple, HomeChoice] = field(default_factory=dict)
 
 
 _SETUPS: OrderedDict[str, WorkerSetup] = OrderedDict()
@@ -82,24 +81,13 @@ def worker_setup(spec: RunSpec) -> WorkerSetup:
 
 @dataclass
 class _SurveyJob(QuakeJob):
-    """A ``QuakeJob`` whose default home of a one-axis set comes from the worker's cache
-    (its demand ratios are those of one axis: the home does not depend on the record).
+    """A ``QuakeJob`` that keeps the motion and home it made (``last``) for the row's figures and
+    the binding-limit checks; the home itself is the check's (``QuakeJob.home_of``)."""
 
-    It keeps the motion and home it made (``last``) for the row's figures and the
-    binding-limit checks.
-    """
-
-    homes: dict = field(default_factory=dict)
     last: tuple | None = None
 
     def home_of(self, motion: Any) -> HomeChoice:
-        if self.home is None and len(motion.axes) == 1:
-            key = (motion.axes, self.ik_cond_max)
-            if key not in self.homes:
-                self.homes[key] = choose_home(self.model, self.limits, motion.axes, None, ik_cond_max=self.ik_cond_max)
-            home = self.homes[key]
-        else:
-            home = super().home_of(motion)
+        home = super().home_of(motion)
         self.last = (motion, home)
         return home
 
@@ -137,7 +125,7 @@ def relabel(msg: str, setup: WorkerSetup | None, spec: RunSpec, rset: RecordSet 
 
 
 def read_job(spec: RunSpec, rset: RecordSet, setup: WorkerSetup | None = None) -> _SurveyJob:
-    """The quake job of one set: its files read, its channels and axes picked, the worker's Model and homes."""
+    """The quake job of one set: its files read, its channels and axes picked, the worker's Model."""
     from capaman_opt.io import quake_problem
 
     setup = setup or worker_setup(spec)
@@ -148,7 +136,7 @@ def read_job(spec: RunSpec, rset: RecordSet, setup: WorkerSetup | None = None) -
     kw = {f.name: getattr(job, f.name) for f in fields(QuakeJob)}
     # each set is processed once per survey: no disk cache of processed records (it would only churn)
     kw.update(records=records, axes=axes, model=setup.model, name=rset.id, processed=None)
-    return _SurveyJob(**kw, homes=setup.homes)
+    return _SurveyJob(**kw)
 
 
 def run_set(spec: RunSpec, rset: RecordSet) -> dict:
