@@ -29,12 +29,12 @@ The state is x = (alpha, alpha_dot), (6,), SI.
 from __future__ import annotations
 
 import math
-import weakref
 from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 
+from capaman_opt.caching import PerModel
 from capaman_opt.errors import InputError
 from capaman_opt.model.model import Model
 
@@ -187,8 +187,7 @@ class ForwardDynamics:
         return OpenLoopResult(t, xs[:, 0:3], xs[:, 3:6])
 
 
-_CACHE: weakref.WeakKeyDictionary[Model, dict[tuple[float, ...], ForwardDynamics]] = weakref.WeakKeyDictionary()
-_CACHE_PER_MODEL = 8  # distinct drive inertias kept per model (bounded)
+_FORWARD = PerModel(8)  # distinct drive inertias kept per model: a session plays a few drives
 
 
 def forward_dynamics(model: Model, reflected_inertia: np.ndarray | None = None) -> ForwardDynamics:
@@ -200,12 +199,7 @@ def forward_dynamics(model: Model, reflected_inertia: np.ndarray | None = None) 
     reflected_inertia : (3,) n^2 J_r per crank (kg m^2), default zero.
     """
     key = tuple(float(v) for v in (np.zeros(3) if reflected_inertia is None else np.ravel(reflected_inertia)))
-    per = _CACHE.setdefault(model, {})
-    if key not in per:
-        if len(per) >= _CACHE_PER_MODEL:
-            per.pop(next(iter(per)))
-        per[key] = ForwardDynamics(model, np.array(key))
-    return per[key]
+    return _FORWARD.get(model, key, lambda: ForwardDynamics(model, np.array(key)))
 
 
 def stable_substeps(

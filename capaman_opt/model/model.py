@@ -19,14 +19,13 @@ from __future__ import annotations
 import hashlib
 import math
 import os
-from collections import OrderedDict
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
 
 import casadi as ca
 import numpy as np
 
+from capaman_opt.caching import LRU
 from capaman_opt.errors import InputError
 from capaman_opt.model import compiled as compiled_mod
 from capaman_opt.model.dynamics import condition_numbers, inverse_dynamics
@@ -118,40 +117,6 @@ _THREAD_MIN = 20_000  # samples from which a batch is split over threads (below,
 _THREADS = max(1, min(os.cpu_count() or 1, 8))
 
 
-class BoundedCache:
-    """A least-recently-used cache of at most ``size`` entries.
-
-    Parameters
-    ----------
-    size : the most entries kept; the least recently used goes first.
-    """
-
-    def __init__(self, size: int) -> None:
-        self.size = size
-        self._d: OrderedDict = OrderedDict()
-
-    def get(self, key: Any, make: Callable[[], Any]) -> Any:
-        """The entry for ``key``, made by ``make()`` when absent."""
-        if key in self._d:
-            self._d.move_to_end(key)
-            return self._d[key]
-        value = make()
-        self._d[key] = value
-        if len(self._d) > self.size:
-            self._d.popitem(last=False)
-        return value
-
-    def __len__(self) -> int:
-        return len(self._d)
-
-    def __contains__(self, key: Any) -> bool:
-        return key in self._d
-
-    def items(self) -> list[tuple[Any, Any]]:
-        """The entries, least recently used first (a copy)."""
-        return list(self._d.items())
-
-
 class Model:
     """CasADi Functions of the CaPaMan model for one parameter set, built once.
 
@@ -205,11 +170,11 @@ class Model:
         )
         self._ik_cache: dict[tuple[int, ...], ca.Function] = {}
         # Mapped Functions per (name, sample count): bounded, since every record length is a new count.
-        self._map_cache = BoundedCache(MAP_CACHE_SIZE)
+        self._map_cache = LRU(MAP_CACHE_SIZE)
         self._numeric: dict[str, ca.Function] = {}
         self._defined: dict[str, ca.Function] = {}
         # Condition numbers by force system: a time-scale search evaluates the same poses again and again.
-        self._cond_cache = BoundedCache(COND_CACHE_SIZE)
+        self._cond_cache = LRU(COND_CACHE_SIZE)
 
     # ------------------------------------------------------------------ mapping
     def numeric(self, name: str) -> ca.Function:
@@ -262,7 +227,7 @@ class Model:
 
     def cache_info(self) -> dict[str, int]:
         """How many mapped Functions (and their bound) and IK Functions this model holds."""
-        return {"mapped": len(self._map_cache), "mapped_max": self._map_cache.size, "ik": len(self._ik_cache)}
+        return {"mapped": len(self._map_cache), "mapped_max": self._map_cache.maxsize, "ik": len(self._ik_cache)}
 
     # ------------------------------------------------------------------ kinematics
     def direct(self, alpha: np.ndarray) -> dict[str, np.ndarray]:

@@ -12,13 +12,13 @@ the loop is stable near alpha_0.
 
 from __future__ import annotations
 
-import weakref
 from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 from scipy.linalg import expm
 
+from capaman_opt.caching import PerModel
 from capaman_opt.model.forward import ForwardDynamics
 from capaman_opt.playback.drives import Gains
 
@@ -41,17 +41,20 @@ class LinearLoop:
     C0: np.ndarray
 
 
-_JAC: weakref.WeakKeyDictionary[ForwardDynamics, ca.Function] = weakref.WeakKeyDictionary()
+_JAC = PerModel(1)  # one Function of the bias Jacobians per plant
+
+
+def _bias_jacobians(fd: ForwardDynamics) -> ca.Function:
+    a, ad = ca.SX.sym("alpha", 3), ca.SX.sym("alpha_dot", 3)
+    h = fd.bias(a, ad)
+    return ca.Function("bias_jacobians", [a, ad], [ca.jacobian(h, a), ca.jacobian(h, ad)],
+                       ["alpha", "alpha_dot"], ["K", "C"])  # fmt: skip
 
 
 def plant_matrices(fd: ForwardDynamics, alpha0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(M0, K0, C0) of the plant at rest at ``alpha0`` (rad), from its own CasADi graph (no friction)."""
-    if fd not in _JAC:
-        a, ad = ca.SX.sym("alpha", 3), ca.SX.sym("alpha_dot", 3)
-        h = fd.bias(a, ad)
-        _JAC[fd] = ca.Function("bias_jacobians", [a, ad], [ca.jacobian(h, a), ca.jacobian(h, ad)],
-                               ["alpha", "alpha_dot"], ["K", "C"])  # fmt: skip
-    k0, c0 = (np.array(m) for m in _JAC[fd](alpha0, np.zeros(3)))
+    jac = _JAC.get(fd, "bias_jacobians", lambda: _bias_jacobians(fd))
+    k0, c0 = (np.array(m) for m in jac(alpha0, np.zeros(3)))
     return np.array(fd.mass(alpha0)), k0, c0
 
 

@@ -19,13 +19,13 @@ table in chunks of ``CHUNK`` ticks, each one call of a cached ``mapaccum`` Funct
 
 from __future__ import annotations
 
-import weakref
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 
+from capaman_opt.caching import PerModel
 from capaman_opt.model.forward import ForwardDynamics
 
 CHUNK = 2000  # ticks per mapaccum call: one progress report per chunk, and a bounded graph
@@ -158,15 +158,12 @@ def _rk4(fd: ForwardDynamics, x: ca.SX, u: ca.SX, h: ca.SX, fric: tuple, k1: ca.
     return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
-_LOOPS: weakref.WeakKeyDictionary[ForwardDynamics, dict[int, ServoLoop]] = weakref.WeakKeyDictionary()
+_LOOPS = PerModel(4)  # substep counts kept per plant: one per controller period and friction, a few a session
 
 
 def servo_loop(fd: ForwardDynamics, substeps: int) -> ServoLoop:
     """The ServoLoop of this plant and substep count, built once and cached beside the forward dynamics."""
-    per = _LOOPS.setdefault(fd, {})
-    if substeps not in per:
-        per[substeps] = ServoLoop(fd, substeps)
-    return per[substeps]
+    return _LOOPS.get(fd, substeps, lambda: ServoLoop(fd, substeps))
 
 
 def run_loop(

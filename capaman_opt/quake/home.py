@@ -20,9 +20,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from capaman_opt.caching import LRU
 from capaman_opt.errors import InputError
 from capaman_opt.limits import Limits, within
-from capaman_opt.model.model import BoundedCache, IKResult, Model, cone_angle
+from capaman_opt.model.model import IKResult, Model, cone_angle
 from capaman_opt.quake.defaults import IK_COND_MAX, IK_TOL
 from capaman_opt.quake.ground import RecordMotion
 from capaman_opt.quake.target import AXES
@@ -86,7 +87,7 @@ def kinematic_ok(model: Model, limits: Limits, ik: IKResult, ik_cond_max: float)
 
 
 ROOM_CACHE_SIZE = 2048  # rooms (one ray each) kept per model: a home search visits ~40 angles x axes x signs
-_ROOMS: weakref.WeakKeyDictionary[Model, BoundedCache] = weakref.WeakKeyDictionary()
+_ROOMS: weakref.WeakKeyDictionary[Model, LRU] = weakref.WeakKeyDictionary()
 _RAY = np.linspace(0.0, 1.0, 81) ** 2  # ray samples as a fraction of the reach: fine near home
 _RAY_CHUNK = 8  # ray samples solved per step: a ray stops at its first failing chunk
 _REFINE_LEVELS = 3  # each level shrinks the first failure's bracket five-fold with 4 IK samples
@@ -191,7 +192,7 @@ def axis_rooms(model: Model, limits: Limits, rays: Sequence[Ray], *, ik_cond_max
     """
     cache = _ROOMS.get(model)
     if cache is None:
-        cache = _ROOMS[model] = BoundedCache(ROOM_CACHE_SIZE)
+        cache = _ROOMS[model] = LRU(ROOM_CACHE_SIZE)
     keys = [(limits, float(ik_cond_max), r) for r in rays]
     todo = [i for i, k in enumerate(keys) if k not in cache]
     if todo:
@@ -215,7 +216,7 @@ def add_rooms(model: Model, limits: Limits, rooms: dict[Ray, float], ik_cond_max
     and IK bound: :func:`axis_rooms` takes them instead of solving their rays again."""
     cache = _ROOMS.get(model)
     if cache is None:
-        cache = _ROOMS[model] = BoundedCache(ROOM_CACHE_SIZE)
+        cache = _ROOMS[model] = LRU(ROOM_CACHE_SIZE)
     for ray, v in rooms.items():
         cache.get((limits, float(ik_cond_max), ray), lambda v=v: float(v))
 

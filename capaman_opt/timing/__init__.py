@@ -40,7 +40,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from capaman_opt.timing.cache import CacheInfo, cache_info
+from capaman_opt.timing.cache import cache_info
 from capaman_opt.timing.coefficients import (
     feasible,
     jerk_and_torque_rate,
@@ -80,7 +80,7 @@ from capaman_opt.timing.schedules import (
 from capaman_opt.timing.verify import check_geometry
 
 __all__ = [
-    "OBJECTIVES", "OBJECTIVE_UNITS", "BlendSchedule", "CacheInfo", "CrankPath", "CubicMethod", "CubicTimesProblem",
+    "OBJECTIVES", "OBJECTIVE_UNITS", "BlendSchedule", "CrankPath", "CubicMethod", "CubicTimesProblem",
     "Grid", "GridSchedule", "Initial", "LinearPath", "LinearSchedule", "Method", "MotionPath", "Objective",
     "PathMethod", "PathSchedule", "PerCrankSchedule", "PhasePlane", "Progress", "Schedule", "Solution",
     "SplinePath", "Status", "TimingProblem", "TimingResult", "Transcription", "base_schedule", "cache_info",

@@ -14,41 +14,43 @@ quadratic in alpha_dot). ``max_feasible_b`` is the maximum velocity curve;
 from __future__ import annotations
 
 import math
-import weakref
 
 import casadi as ca
 import numpy as np
 
+from capaman_opt.caching import PerModel
 from capaman_opt.limits import Limits, torque_bound, within
 from capaman_opt.model import compiled
 from capaman_opt.model.model import Model
-from capaman_opt.timing.cache import BoundedCache
 from capaman_opt.timing.paths import CrankPath
 
-_COEF: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # model -> (Function, its maps by size)
+_COEF = PerModel(1)  # model -> its coefficient Function (compiled once)
+_COEF_MAPS = PerModel(8)  # model -> that Function mapped, by sample count: a few grid sizes at a time
 COEF_NAMES = ("g", "m", "c", "dg", "dm", "dc")
 
 
-def _coef_function(model: Model) -> tuple[ca.Function, BoundedCache]:
+def _coef_function(model: Model) -> ca.Function:
     """(alpha, alpha', alpha'', alpha''') -> g, m, c and their sigma-derivatives, from ``model.tau_fun``
     (compiled to C, as the model's own numeric Functions are)."""
-    if model not in _COEF:
-        al, d1, d2, d3 = (ca.SX.sym(n, 3) for n in ("alpha", "d1", "d2", "d3"))
-        z = ca.SX.zeros(3)
-        tau = model.tau_fun
-        g = tau(al, z, z)
-        m0 = tau(al, z, d1)
-        c0 = tau(al, d1, d2)
-        # Derivatives along the path by forward AD (for torque-rate limits).
-        dg = ca.jtimes(g, al, d1)
-        dm = ca.jtimes(m0, ca.vertcat(al, d1), ca.vertcat(d1, d2)) - dg
-        dc = ca.jtimes(c0, ca.vertcat(al, d1, d2), ca.vertcat(d1, d2, d3)) - dg
-        f = ca.Function(
-            "path_coefficients", [al, d1, d2, d3], [g, m0 - g, c0 - g, dg, dm, dc],
-            ["alpha", "d1", "d2", "d3"], list(COEF_NAMES),
-        )  # fmt: skip
-        _COEF[model] = (compiled.compile_function(f) if model.compiled else f, BoundedCache(8))
-    return _COEF[model]
+    return _COEF.get(model, "coefficients", lambda: _build_coef_function(model))
+
+
+def _build_coef_function(model: Model) -> ca.Function:
+    al, d1, d2, d3 = (ca.SX.sym(n, 3) for n in ("alpha", "d1", "d2", "d3"))
+    z = ca.SX.zeros(3)
+    tau = model.tau_fun
+    g = tau(al, z, z)
+    m0 = tau(al, z, d1)
+    c0 = tau(al, d1, d2)
+    # Derivatives along the path by forward AD (for torque-rate limits).
+    dg = ca.jtimes(g, al, d1)
+    dm = ca.jtimes(m0, ca.vertcat(al, d1), ca.vertcat(d1, d2)) - dg
+    dc = ca.jtimes(c0, ca.vertcat(al, d1, d2), ca.vertcat(d1, d2, d3)) - dg
+    f = ca.Function(
+        "path_coefficients", [al, d1, d2, d3], [g, m0 - g, c0 - g, dg, dm, dc],
+        ["alpha", "d1", "d2", "d3"], list(COEF_NAMES),
+    )  # fmt: skip
+    return compiled.compile_function(f) if model.compiled else f
 
 
 def path_coefficients(
@@ -78,9 +80,9 @@ def path_coefficients(
         g = model.torques(al, z, z)
         res.update(g=g, m=model.torques(al, z, d1) - g, c=model.torques(al, d1, d2) - g)
         return res
-    f, mapped = _coef_function(model)
     n = len(sigma)
-    out = compiled.buffer_call(mapped.get(n, lambda: f.map(n, "serial")), [al, d1, d2, d3], n)
+    mapped = _COEF_MAPS.get(model, n, lambda: _coef_function(model).map(n, "serial"))
+    out = compiled.buffer_call(mapped, [al, d1, d2, d3], n)
     res.update(zip(COEF_NAMES, out, strict=True))
     return res
 

@@ -5,16 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from capaman_opt import Model
-from capaman_opt.model.model import MAP_CACHE_SIZE, BoundedCache
-
-
-def test_bounded_cache_evicts_least_recently_used() -> None:
-    c = BoundedCache(2)
-    made: list[str] = []
-    for k in ("a", "b", "a", "c"):  # "a" used again before "c" arrives: "b" is the oldest
-        c.get(k, lambda k=k: made.append(k) or k.upper())
-    assert made == ["a", "b", "c"] and len(c) == 2
-    assert "a" in c and "c" in c and "b" not in c
+from capaman_opt.model.model import MAP_CACHE_SIZE
 
 
 def test_model_mapped_functions_are_bounded_and_reused() -> None:

@@ -13,7 +13,6 @@ from capaman_opt import timing as T
 from capaman_opt.limits import Limits
 from capaman_opt.model import Model
 from capaman_opt.motion import Motion, Sine
-from capaman_opt.timing.cache import BoundedCache
 
 DEG = math.pi / 180
 W = np.radians([[62, 58, 66], [95, 75, 112], [118, 104, 84], [70, 64, 60]])
@@ -67,15 +66,6 @@ def test_solved_grid_schedule_has_its_jerk(model: Model) -> None:
     # The exported samples carry it too, held at zero after the end.
     tr = r.sample_rate(1000.0)
     assert tr.alpha_dddot is not None and np.all(tr.alpha_dddot[tr.t > sched.duration] == 0)
-
-
-def test_bounded_cache_evicts_the_least_recently_used() -> None:
-    c = BoundedCache(2)
-    for key in ("a", "b", "a", "c"):  # "a" used again before "c" arrives: "b" goes
-        c.get(key, lambda k=key: k.upper())
-    info = c.info()
-    assert (info.builds, info.hits, info.size, info.maxsize) == (3, 1, 2, 2)
-    assert c.get("a", lambda: "new") == "A" and c.get("b", lambda: "new") == "new"
 
 
 def test_cache_info_counts_builds_of_each_method(model: Model) -> None:

@@ -8,13 +8,11 @@ kernels and NLPs this process has built.
 
 from __future__ import annotations
 
-import os
 import time
-import weakref
-from collections import OrderedDict
 
 import casadi as ca
 
+from capaman_opt.caching import PerModel
 from capaman_opt.model import compiled
 from capaman_opt.model.kinematics import direct_kinematics
 from capaman_opt.model.model import Model
@@ -38,29 +36,6 @@ def build_counts() -> dict[str, int]:
 def count_build(what: str) -> None:
     """Count one build of ``what`` ("nlp" or "kernel")."""
     _COUNTS[what] += 1
-
-
-class ModelCache:
-    """Objects built for a model, a small LRU per model; the model's entry goes with the model."""
-
-    def __init__(self, size: int = CACHE_PER_MODEL) -> None:
-        self.size = size
-        self._by_model: weakref.WeakKeyDictionary[Model, OrderedDict] = weakref.WeakKeyDictionary()
-
-    def get(self, model: Model, key: object) -> object | None:
-        """The cached object, or None."""
-        lru = self._by_model.get(model)
-        if lru is None or key not in lru:
-            return None
-        lru.move_to_end(key)
-        return lru[key]
-
-    def put(self, model: Model, key: object, value: object) -> None:
-        """Keep ``value`` for (model, key), dropping the least recently used beyond the size."""
-        lru = self._by_model.setdefault(model, OrderedDict())
-        lru[key] = value
-        if len(lru) > self.size:
-            lru.popitem(last=False)
 
 
 class Kernel:
@@ -166,11 +141,14 @@ def allow_background_compile(on: bool = True) -> None:
     """Let a fit start compiling the Hessian kernel at -O1 in the background for later runs.
 
     The command line turns this on (a user runs fits again); a library user or a test run
-    keeps it off, so that no compiler outlives the process unasked. ``CAPAMAN_OPT_BACKGROUND_COMPILE=0``
-    keeps it off everywhere.
+    keeps it off, so that no compiler outlives the process unasked. With no disk cache
+    (``CAPAMAN_OPT_CACHE=off``) nothing is built in the background (``compiled.compile_later``).
+
+    Parameters
+    ----------
+    on : allow it (True) or not.
     """
-    off = os.environ.get("CAPAMAN_OPT_BACKGROUND_COMPILE", "1").strip().lower() in ("0", "false", "off", "no")
-    _BACKGROUND[0] = bool(on) and not off
+    _BACKGROUND[0] = bool(on)
 
 
 def _compiled(funs: list[ca.Function]) -> tuple[list[ca.Function], str]:
@@ -203,15 +181,16 @@ def _opt_level(n_instructions: int) -> str:
     return "-O1" if n_instructions <= 30_000 else "-O0"
 
 
-_KERNELS = ModelCache()
+_KERNELS = PerModel(CACHE_PER_MODEL)
+
+
+def _build_kernel(model: Model, k: int, dt: float, torque_rate: bool, jit: bool) -> Kernel:
+    kern = Kernel(model, k, dt, torque_rate, jit)
+    count_build("kernel")
+    return kern
 
 
 def kernel(model: Model, k: int, dt: float, torque_rate: bool, jit: bool) -> Kernel:
     """The per-node kernel for this model and grid (built on first use)."""
     key = (k, round(dt, 12) if k > 1 or torque_rate else None, torque_rate, jit)
-    kern = _KERNELS.get(model, key)
-    if kern is None:
-        kern = Kernel(model, k, dt, torque_rate, jit)
-        count_build("kernel")
-        _KERNELS.put(model, key, kern)
-    return kern  # type: ignore[return-value]
+    return _KERNELS.get(model, key, lambda: _build_kernel(model, k, dt, torque_rate, jit))

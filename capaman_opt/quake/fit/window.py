@@ -15,10 +15,11 @@ import math
 import casadi as ca
 import numpy as np
 
+from capaman_opt.caching import PerModel
 from capaman_opt.limits import Limits
 from capaman_opt.model.model import Model
 from capaman_opt.nlp import NLP, RowInfo, Rows
-from capaman_opt.quake.fit.kernel import CM, N_GLOBAL, Kernel, ModelCache, count_build, kernel
+from capaman_opt.quake.fit.kernel import CACHE_PER_MODEL, CM, N_GLOBAL, Kernel, count_build, kernel
 from capaman_opt.quake.fit.nodes import phi_gamma
 from capaman_opt.quake.fit.settings import FitSettings
 
@@ -185,7 +186,7 @@ class WindowNLP:
         return self.nlp.rows.slice("end")
 
 
-_NLPS = ModelCache()
+_NLPS = PerModel(CACHE_PER_MODEL)
 
 
 def window_nlp(
@@ -197,12 +198,13 @@ def window_nlp(
     kern = kernel(model, k, dt, torque_rate, jit)
     active = active_rows(kern, lim, st) if lim is not None and st is not None else None
     key = (n, k, round(dt, 12), torque_rate, jit, repr(sorted(ipopt.items())), active)
-    nlp = _NLPS.get(model, key)
-    if nlp is None:
+
+    def build() -> WindowNLP:
         nlp = WindowNLP(kern, n, k * dt, ipopt, active)
         count_build("nlp")
-        _NLPS.put(model, key, nlp)
-    return nlp  # type: ignore[return-value]
+        return nlp
+
+    return _NLPS.get(model, key, build)
 
 
 def inv(v: float | None) -> list[float]:
