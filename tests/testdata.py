@@ -9,12 +9,11 @@ RECORDS = ROOT / "tests" / "data" / "records"  # copies of the shared records, p
 PROBLEMS = ROOT / "problems"
 
 
-def private_cache(monkeypatch, module, env: str, folder: Path, owner, name: str, count=lambda *a, **k: 1) -> list:
-    """A disk cache turned on in a private ``folder``: ``module.cache_dir`` points there and the switch
-    ``env`` is unset. ``owner.name`` (the work the cache saves) is wrapped: each real run appends
-    ``count(*args)`` to the list returned, so a test counts what was computed and not read back."""
-    monkeypatch.setattr(module, "cache_dir", lambda: folder)
-    monkeypatch.delenv(env, raising=False)
+def private_cache(monkeypatch, folder: Path, owner, name: str, count=lambda *a, **k: 1) -> list:
+    """The disk caches in a private ``folder`` (``CAPAMAN_OPT_CACHE``). ``owner.name`` (the work the
+    cache saves) is wrapped: each real run appends ``count(*args)`` to the list returned, so a test
+    counts what was computed and not read back."""
+    monkeypatch.setenv("CAPAMAN_OPT_CACHE", str(folder))
     runs: list = []
     real = getattr(owner, name)
 

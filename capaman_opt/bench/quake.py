@@ -12,26 +12,27 @@ cache) or the issue's target, and the ratio. The records are the package's own (
 - **a time-scale search step**: with the record's IK reused against solving it again;
 - **quake check end to end** (a fresh ``capaman-opt`` process, both scale searches): the
   41 s record at its own rate (target 2 s) and a 90 s record at 0.005 s (180 and 270
-  components back to back, resampled to 200 Hz; targets 5 s, 500 MB), the first check of a
-  record (``CAPAMAN_OPT_PROCESSED_CACHE=0``; the home's rooms from the runs before, as on a
-  machine that has checked a record before; and, for the 41 s record, without them too:
-  ``CAPAMAN_OPT_ROOMS_CACHE=0``) and again (its processed record read from the cache),
-  against the same command on the VM path in one process (``CAPAMAN_OPT_JIT=0
-  CAPAMAN_OPT_FORK=0``);
+  components back to back, resampled to 200 Hz; targets 5 s, 500 MB), in a disk cache of
+  the bench's own (the user's compiled libraries linked in): the first check of a record
+  (its processed record removed before each run; the home's rooms from the runs before, as
+  on a machine that has checked a record before; and, for the 41 s record, without them
+  too) and again (its processed record read from the cache), against the same command on
+  the VM path in one process (``CAPAMAN_OPT_JIT=0 CAPAMAN_OPT_FORK=0``);
 - **quake fit end to end**: the shipped 10 s window (target 5 s) with the compiled problems in
-  the cache against a cold cache (everything compiled first); with ``quick`` off, the whole
-  90 s record (target 2 min).
+  the cache against no disk cache (``CAPAMAN_OPT_CACHE=off``: everything compiled first);
+  with ``quick`` off, the whole 90 s record (target 2 min).
 """
 
 from __future__ import annotations
 
 import math
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from importlib import resources
 from pathlib import Path
 
@@ -60,10 +61,14 @@ def _timed(f: Callable[[], object], repeat: int = 1) -> tuple[object, float]:
     return out, best
 
 
-def _cli(args: list[str], env: dict | None = None, repeat: int = 1) -> tuple[float, float, int]:
-    """Best wall time (s) and peak RSS (MB) of ``capaman-opt ARGS`` in a fresh process, and its exit code."""
+def _cli(args: list[str], env: dict | None = None, repeat: int = 1,
+         forget: Sequence[Path] = ()) -> tuple[float, float, int]:  # fmt: skip
+    """Best wall time (s) and peak RSS (MB) of ``capaman-opt ARGS`` in a fresh process, and its exit code;
+    the cache folders ``forget`` are removed before each run."""
     best, rss, code = math.inf, 0.0, 0
     for _ in range(repeat):
+        for folder in forget:
+            shutil.rmtree(folder, ignore_errors=True)
         t0 = time.perf_counter()
         # Through a small launcher: a child forked from this (large) benchmark process would count
         # this process's pages as its own peak memory before its exec.
@@ -88,8 +93,18 @@ print(os.waitstatus_to_exitcode(status), usage.ru_maxrss)
 
 
 VM = {"CAPAMAN_OPT_JIT": "0", "CAPAMAN_OPT_FORK": "0"}
-FRESH = {"CAPAMAN_OPT_PROCESSED_CACHE": "0"}  # the record processed again: its first check on this machine
-COLD = {**FRESH, "CAPAMAN_OPT_ROOMS_CACHE": "0"}  # and the home's rays solved again: the machine's first check
+
+
+def _bench_cache(tmp: Path) -> Path:
+    """A disk cache of the bench's own, with links to the compiled libraries of the user's: its processed
+    records and rooms can be removed before a run (``_cli``'s ``forget``) without touching the user's."""
+    from capaman_opt.model import compiled
+
+    folder = tmp / "cache"
+    folder.mkdir()
+    for lib in compiled.cache_dir().glob("*.so"):
+        (folder / lib.name).symlink_to(lib)
+    return folder
 
 
 # ---------------------------------------------------------------------- in-process figures
@@ -230,11 +245,15 @@ def run_check_e2e(print_line: Callable[[str], None], quick: bool) -> None:
         window = "0,5" if quick else "0,41"
         args = ["quake", "check", rec, "--axes", "x", "--length-scale", str(LENGTH_SCALE), "--record-window",
                 window, "--out", f"{tmp}/c"]  # fmt: skip
-        _cli(args)  # libraries compiled and loaded once, as on a machine that has run a check before
-        t, mb, code = _cli(args, repeat=2 if quick else 3)
-        t_new = _cli(args, FRESH, repeat=1 if quick else 3)[0]
-        t_cold = _cli(args, COLD, repeat=1 if quick else 2)[0]
-        t_vm = _cli(args, {**VM, **FRESH})[0] if not quick else math.nan
+        cache = _bench_cache(Path(tmp))
+        env = {"CAPAMAN_OPT_CACHE": str(cache)}
+        fresh = [cache / "processed"]  # the record processed again: its first check on this machine
+        cold = [*fresh, cache / "rooms"]  # and the home's rays solved again: the machine's first check
+        _cli(args, env)  # libraries compiled and loaded once, as on a machine that has run a check before
+        t, mb, code = _cli(args, env, repeat=2 if quick else 3)
+        t_new = _cli(args, env, repeat=1 if quick else 3, forget=fresh)[0]
+        t_cold = _cli(args, env, repeat=1 if quick else 2, forget=cold)[0]
+        t_vm = _cli(args, {**env, **VM}, forget=fresh)[0] if not quick else math.nan
         vm = "" if quick else f"; the VM path in one process {t_vm:.2f} s ({t_vm / t_new:.1f}x the first check)"
         print_line(
             f"quake check end to end: El Centro 180, {window.split(',')[1]} s at its own rate (100 Hz), both scale "
@@ -246,10 +265,10 @@ def run_check_e2e(print_line: Callable[[str], None], quick: bool) -> None:
             return
         long, what = _long_record(Path(tmp))
         args = ["quake", "check", str(long), "--axes", "x", "--length-scale", str(LENGTH_SCALE), "--out", f"{tmp}/l"]
-        _cli(args)
-        t, mb, code = _cli(args, repeat=2)
-        t_new, mb_new, _ = _cli(args, FRESH, repeat=2)
-        t_vm, mb_vm, _ = _cli(args, {**VM, **FRESH})
+        _cli(args, env)
+        t, mb, code = _cli(args, env, repeat=2)
+        t_new, mb_new, _ = _cli(args, env, repeat=2, forget=fresh)
+        t_vm, mb_vm, _ = _cli(args, {**env, **VM}, forget=fresh)
         print_line(
             f"quake check end to end: {what}, 90 s at 0.005 s (18001 samples), both scale searches: {t_new:.2f} s, "
             f"{mb_new:.0f} MB the first check of the record, {t:.2f} s again (targets 5 s, 500 MB); the VM path in "
@@ -287,8 +306,7 @@ def run_fit_e2e(print_line: Callable[[str], None], quick: bool) -> None:
             t, mb, code = _cli(args)
             print_line(f"quake fit end to end: El Centro 180, {what}: {t:.2f} s, {mb:.0f} MB; exit {code}")
             return
-        cold_env = {"CAPAMAN_OPT_CACHE": f"{tmp}/cache", "CAPAMAN_OPT_BACKGROUND_COMPILE": "0"}
-        t_cold, _, _ = _cli(args, cold_env)
+        t_cold, _, _ = _cli(args, {"CAPAMAN_OPT_CACHE": "off"})  # every library compiled, none kept
         _cli(args)
         waited = _wait_for_background_builds(print_line)
         t, mb, code = _cli(args, repeat=2)

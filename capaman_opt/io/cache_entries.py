@@ -1,12 +1,38 @@
 """Entries of the disk caches (``io.processed``, ``io.rooms``): pickles read back when they can be,
-written atomically, the least recently used beyond a bound removed."""
+written atomically, the least recently used beyond a bound removed, keyed by :func:`code_key`."""
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import os
 import pickle
 from pathlib import Path
+from types import ModuleType
 from typing import Any
+
+from capaman_opt import __version__
+
+
+@functools.cache
+def code_key(*modules: ModuleType) -> str:
+    """A hash of the package version and of the code that computes a cached value.
+
+    Parameters
+    ----------
+    modules : the modules whose result is cached: each of this package counts by its source,
+        one of another package with a ``__version__`` (e.g. casadi) by that version.
+
+    Returns
+    -------
+    A hex digest: an entry keyed by it is not read back once any of that code changes.
+    """
+    h = hashlib.sha256(__version__.encode())
+    for mod in modules:
+        version = getattr(mod, "__version__", None)
+        h.update(b"\0")
+        h.update(f"{mod.__name__} {version}".encode() if isinstance(version, str) else Path(mod.__file__).read_bytes())
+    return h.hexdigest()
 
 
 def load_entry(path: Path) -> Any:

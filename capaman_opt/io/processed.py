@@ -4,9 +4,9 @@
 processing removed) costs the import of scipy.signal (0.5-0.8 s) and the filtering of
 every component, and its result depends only on the record samples, the axes, the
 processing settings and the window. :func:`prepare` keys it by all of these, by the
-source of the modules that compute it and by the package version, and keeps it beside
-the compiled model libraries (``model.compiled.cache_dir()/processed``; ``CAPAMAN_OPT_CACHE``
-moves both). ``CAPAMAN_OPT_PROCESSED_CACHE=0`` turns it off. Entries are written
+source of the modules that compute it and by the package version (``cache_entries.code_key``),
+and keeps it beside the compiled model libraries, in ``caching.cache_root()/processed``
+(``CAPAMAN_OPT_CACHE`` moves the folder; ``off``: nothing is kept). Entries are written
 atomically; the oldest beyond ``MAX_ENTRIES`` are removed. An entry that cannot be read
 (another version, a truncated file) is processed again and replaced.
 """
@@ -14,35 +14,17 @@ atomically; the oldest beyond ``MAX_ENTRIES`` are removed. An entry that cannot 
 from __future__ import annotations
 
 import hashlib
-import os
 from collections.abc import Sequence
-from functools import cache
-from pathlib import Path
 
 import numpy as np
 
-from capaman_opt import __version__
-from capaman_opt.io.cache_entries import load_entry, store_entry
+from capaman_opt.caching import cache_root
+from capaman_opt.io.cache_entries import code_key, load_entry, store_entry
 from capaman_opt.io.records import Record
-from capaman_opt.model.compiled import cache_dir
 from capaman_opt.quake import ground, losses, processing
 from capaman_opt.quake.ground import RecordMotion
 
 MAX_ENTRIES = 64  # a few MB at most: a 90 s record's motion is ~1.3 MB
-
-
-def enabled() -> bool:
-    """True unless ``CAPAMAN_OPT_PROCESSED_CACHE`` is 0/false/off/no."""
-    return os.environ.get("CAPAMAN_OPT_PROCESSED_CACHE", "1").strip().lower() not in ("0", "false", "off", "no")
-
-
-@cache
-def _code_key() -> str:
-    """The package version and the source of the modules whose result is cached."""
-    h = hashlib.sha256(__version__.encode())
-    for mod in (ground, losses, processing):
-        h.update(Path(mod.__file__).read_bytes())
-    return h.hexdigest()
 
 
 def key(
@@ -52,7 +34,7 @@ def key(
     window_s: tuple[float, float] | None,
 ) -> str:
     """The cache key of ``ground.prepare(records, axes, settings, window_s)``."""
-    h = hashlib.sha256(_code_key().encode())
+    h = hashlib.sha256(code_key(ground, losses, processing).encode())
     for r in records:
         h.update(repr((r.source, r.component, r.units, r.dt, r.accel.shape)).encode())
         h.update(np.ascontiguousarray(r.accel, dtype=float).tobytes())
@@ -70,9 +52,10 @@ def prepare(
 
     Parameters and result as ``ground.prepare``; errors are its errors (nothing is cached then).
     """
-    if not enabled():
+    root = cache_root()
+    if root is None:  # no disk cache: nothing read or written
         return ground.prepare(records, axes, settings, window_s)
-    path = cache_dir() / "processed" / f"{key(records, axes, settings, window_s)}.pkl"
+    path = root / "processed" / f"{key(records, axes, settings, window_s)}.pkl"
     motion = load_entry(path)
     if isinstance(motion, RecordMotion):
         return motion

@@ -5,9 +5,9 @@ along each mapped axis, one IK ray per pose, axis and sign: 0.15-0.25 s of every
 A room depends only on the robot's geometry, the limits, the IK bound and the ray, so
 :func:`resolve_home` keeps the rooms of every run in one file per (robot, limits, IK
 bound, whether the model is compiled), keyed also by the package version and the source
-of the modules that compute them, beside the compiled model libraries
-(``model.compiled.cache_dir()/rooms``; ``CAPAMAN_OPT_CACHE`` moves both).
-``CAPAMAN_OPT_ROOMS_CACHE=0`` turns it off. A file is written atomically and holds at
+of the modules that compute them (``cache_entries.code_key``), beside the compiled model
+libraries, in ``caching.cache_root()/rooms`` (``CAPAMAN_OPT_CACHE`` moves the folder;
+``off``: nothing is kept). A file is written atomically and holds at
 most ``MAX_ROOMS`` rays; one that cannot be read is ignored and replaced; the oldest
 beyond ``MAX_FILES`` are removed.
 """
@@ -16,21 +16,18 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
-import os
-from functools import cache
 from pathlib import Path
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
-from capaman_opt import __version__
 from capaman_opt import limits as limits_mod
-from capaman_opt.io.cache_entries import load_entry, store_entry
+from capaman_opt.caching import cache_root
+from capaman_opt.io.cache_entries import code_key, load_entry, store_entry
 from capaman_opt.limits import Limits
 from capaman_opt.model import compiled, dynamics, kinematics, params
 from capaman_opt.model import model as model_mod
-from capaman_opt.model.compiled import cache_dir
 from capaman_opt.model.model import Model
 from capaman_opt.quake import defaults, home, target
 from capaman_opt.quake.defaults import IK_COND_MAX
@@ -39,20 +36,6 @@ from capaman_opt.quake.home import HomeChoice, Ray
 
 MAX_ROOMS = 4096  # rays per file (~100 per set of axes and demand ratios): ~200 KB at most
 MAX_FILES = 64  # files kept (robots, limits, IK bounds, versions), the most recently used
-
-
-def enabled() -> bool:
-    """True unless ``CAPAMAN_OPT_ROOMS_CACHE`` is 0/false/off/no."""
-    return os.environ.get("CAPAMAN_OPT_ROOMS_CACHE", "1").strip().lower() not in ("0", "false", "off", "no")
-
-
-@cache
-def _code_key() -> str:
-    """The package and CasADi versions and the source of the modules a room depends on."""
-    h = hashlib.sha256(f"{__version__} {ca.__version__}".encode())
-    for mod in (home, defaults, target, limits_mod, model_mod, kinematics, dynamics, params, compiled):
-        h.update(Path(mod.__file__).read_bytes())
-    return h.hexdigest()
 
 
 def _canonical(obj: Any) -> Any:
@@ -66,11 +49,16 @@ def _canonical(obj: Any) -> Any:
     return obj
 
 
-def path_of(model: Model, limits: Limits, ik_cond_max: float) -> Path:
-    """The file of the rooms of this robot, limits and IK bound."""
-    h = hashlib.sha256(_code_key().encode())
+def path_of(model: Model, limits: Limits, ik_cond_max: float) -> Path | None:
+    """The file of the rooms of this robot, limits and IK bound; None when there is no disk cache."""
+    root = cache_root()
+    if root is None:
+        return None
+    # CasADi's version and the source of every module a room depends on
+    code = code_key(ca, home, defaults, target, limits_mod, model_mod, kinematics, dynamics, params, compiled)
+    h = hashlib.sha256(code.encode())
     h.update(repr(_canonical((model.robot, limits, float(ik_cond_max), bool(model.compiled)))).encode())
-    return cache_dir() / "rooms" / f"{h.hexdigest()}.pkl"
+    return root / "rooms" / f"{h.hexdigest()}.pkl"
 
 
 def _load(path: Path) -> dict[Ray, float]:
@@ -88,9 +76,9 @@ def resolve_home(
 
     Parameters and result as ``quake.home.resolve_home`` (a user's home solves no rays).
     """
-    if home_alpha is not None or not enabled():
+    path = None if home_alpha is not None else path_of(model, limits, ik_cond_max)
+    if path is None:  # a user's home, or no disk cache
         return home.resolve_home(motion, model, limits, home_alpha, ik_cond_max, allow_singular)
-    path = path_of(model, limits, ik_cond_max)
     known = _load(path)
     home.add_rooms(model, limits, known, ik_cond_max)
     choice = home.resolve_home(motion, model, limits, None, ik_cond_max, allow_singular)

@@ -7,9 +7,11 @@ numerically over many samples is compiled once per machine: the generated C sour
 CasADi's version, the compiler's identity and the flags make the key of a shared library
 in the cache folder, which any later process loads at once.
 
-- Cache folder: ``$CAPAMAN_OPT_CACHE``, else ``$XDG_CACHE_HOME/capaman_opt``, else
-  ``~/.cache/capaman_opt`` (created on first use; libraries are written atomically, so
-  concurrent processes and Dask workers may share it).
+- Cache folder: ``caching.cache_root()`` (``$CAPAMAN_OPT_CACHE``, else
+  ``$XDG_CACHE_HOME/capaman_opt``, else ``~/.cache/capaman_opt``; created on first use;
+  libraries are written atomically, so concurrent processes and Dask workers may share it).
+  With ``CAPAMAN_OPT_CACHE=off`` the model is still compiled, into a temporary folder of
+  the process removed at its exit: nothing persists, and nothing is built in the background.
 - ``CAPAMAN_OPT_JIT=0`` turns compilation off (the VM is used).
 - Without a C compiler (or if compiling fails) the VM is used and a warning says so once.
 
@@ -19,6 +21,7 @@ goes through these libraries.
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import functools
 import hashlib
@@ -35,23 +38,36 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from capaman_opt import caching
+
 log = logging.getLogger(__name__)
 FLAGS = ("-O2", "-fPIC", "-shared")
 _WARNED: list[str] = []
 
 
+_PRIVATE: list[Path] = []  # this process's own folder of libraries when there is no disk cache
+
+
 def cache_dir() -> Path:
-    """The folder of compiled libraries (see the module docstring)."""
-    env = os.environ.get("CAPAMAN_OPT_CACHE")
-    if env:
-        return Path(env)
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "capaman_opt"
+    """The folder of compiled libraries: ``caching.cache_root()``, or with no disk cache a temporary
+    folder of this process, made on first use and removed at its exit (see the module docstring)."""
+    root = caching.cache_root()
+    if root is not None:
+        return root
+    if not _PRIVATE:
+        _PRIVATE.append(Path(tempfile.mkdtemp(prefix="capaman_opt-")))
+        atexit.register(_remove_private, _PRIVATE[0], os.getpid())
+    return _PRIVATE[0]
+
+
+def _remove_private(folder: Path, owner_pid: int) -> None:
+    if os.getpid() == owner_pid:  # a forked child inherits the exit hook: only the process that made it removes it
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 def enabled() -> bool:
-    """False when ``CAPAMAN_OPT_JIT`` is 0/false/off, or no C compiler is found (said once)."""
-    if os.environ.get("CAPAMAN_OPT_JIT", "1").strip().lower() in ("0", "false", "off", "no"):
+    """False when ``CAPAMAN_OPT_JIT`` is 0/false/off/no, or no C compiler is found (said once)."""
+    if not caching.switch("CAPAMAN_OPT_JIT", True):
         return False
     if compiler() is None:
         _warn_once("no C compiler found (cc or gcc): the model runs on CasADi's virtual machine, ~10x slower")
@@ -279,9 +295,10 @@ def compile_later(fun: ca.Function, opt: str = "-O2", reverse: bool = False) -> 
     For a graph that takes a minute to optimise: this run uses a quicker build, the next
     finds the better one in the cache. One build per library at a time (a marker folder in
     the cache, itself the build's working folder); the library appears atomically when
-    done. Returns False when compiling is off, the library exists or is being built.
+    done. Returns False when compiling is off, there is no disk cache (``CAPAMAN_OPT_CACHE=off``:
+    no later run could load it), the library exists or is being built.
     """
-    if not enabled():
+    if not enabled() or caching.cache_root() is None:
         return False
     lib = library_path(fun, opt, reverse)
     if lib.is_file():

@@ -17,7 +17,7 @@ from capaman_opt.quake import ground
 @pytest.fixture
 def cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> list[int]:
     """A private cache folder, and a count of the real processing runs."""
-    return private_cache(monkeypatch, processed, "CAPAMAN_OPT_PROCESSED_CACHE", tmp_path, ground, "prepare")
+    return private_cache(monkeypatch, tmp_path, ground, "prepare")
 
 
 REAL_PREPARE = ground.prepare
@@ -61,9 +61,11 @@ def test_a_broken_entry_is_processed_again(cache: list[int], tmp_path: Path) -> 
     _same(first, again)
 
 
-def test_it_can_be_turned_off(cache: list[int], tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setenv("CAPAMAN_OPT_PROCESSED_CACHE", "0")
+def test_with_the_cache_off_nothing_is_written(cache: list[int], tmp_path: Path,
+                                               monkeypatch: pytest.MonkeyPatch) -> None:  # fmt: skip
+    monkeypatch.chdir(tmp_path)  # nothing may land in the working folder either
+    monkeypatch.setenv("CAPAMAN_OPT_CACHE", "off")
     recs = read_record(REC)
     processed.prepare(recs, ["x"], SETTINGS, None)
     processed.prepare(recs, ["x"], SETTINGS, None)
-    assert len(cache) == 2 and not (tmp_path / "processed").exists()
+    assert len(cache) == 2 and not list(tmp_path.iterdir())

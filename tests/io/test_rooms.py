@@ -35,8 +35,7 @@ class _Motion:
 @pytest.fixture
 def solved(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> list[int]:
     """A private cache folder, and the number of rays solved by IK."""
-    return private_cache(monkeypatch, rooms, "CAPAMAN_OPT_ROOMS_CACHE", tmp_path, home, "_ray_rooms",
-                         count=lambda m, lim, rays, c: len(rays))  # fmt: skip
+    return private_cache(monkeypatch, tmp_path, home, "_ray_rooms", count=lambda m, lim, rays, c: len(rays))
 
 
 MOTION = _Motion(["x", "z"], {"x": 0.02, "z": 0.01})
@@ -94,12 +93,15 @@ def test_a_broken_file_is_solved_again_and_replaced(solved: list[int], tmp_path:
     assert sum(solved) == 2 * n_first  # the file was written again, whole
 
 
-def test_it_can_be_turned_off(solved: list[int], tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setenv("CAPAMAN_OPT_ROOMS_CACHE", "0")
+def test_with_the_cache_off_nothing_is_written(solved: list[int], tmp_path: Path,
+                                               monkeypatch: pytest.MonkeyPatch) -> None:  # fmt: skip
+    monkeypatch.chdir(tmp_path)  # nothing may land in the working folder either
+    monkeypatch.setenv("CAPAMAN_OPT_CACHE", "off")
+    assert rooms.path_of(Model(Robot()), DEFAULT_LIMITS, IK_COND_MAX) is None
     rooms.resolve_home(MOTION, Model(Robot()), DEFAULT_LIMITS, None, IK_COND_MAX)
     n_first = sum(solved)
     rooms.resolve_home(MOTION, Model(Robot()), DEFAULT_LIMITS, None, IK_COND_MAX)
-    assert sum(solved) == 2 * n_first and not (tmp_path / "rooms").exists()
+    assert sum(solved) == 2 * n_first and not list(tmp_path.iterdir())
 
 
 def test_the_file_name_is_the_same_in_every_process() -> None:

@@ -101,3 +101,31 @@ def test_an_abandoned_build_marker_is_not_a_build_under_way(tmp_path: Path, monk
     assert compiled.building() == [new]
     new.rmdir()
     assert compiled.wait_for_builds(5.0) < 1.0  # the abandoned one is not waited for
+
+
+def test_with_the_cache_off_the_model_is_compiled_into_a_folder_removed_at_exit(tmp_path: Path) -> None:
+    home, tmp = tmp_path / "home", tmp_path / "tmp"
+    tmp.mkdir()
+    env = {**os.environ, "CAPAMAN_OPT_CACHE": "off", "HOME": str(home), "TMPDIR": str(tmp)}
+    env.pop("XDG_CACHE_HOME", None)
+    code = (
+        "import numpy as np; from capaman_opt import Model; from capaman_opt.model import compiled; m = Model(); "
+        "print(m.compiled, m.torques(np.full((4, 3), 1.2), np.zeros((4, 3)), np.zeros((4, 3)))[0, 0]); "
+        "print(compiled.built_count(), compiled.cache_dir(), len(list(compiled.cache_dir().glob('*.so'))))"
+    )
+    res = _run(code, env)
+    assert res.returncode == 0, res.stderr
+    (on, tau), (built, folder, libs) = (line.split() for line in res.stdout.splitlines())
+    assert on == "True" and np.isfinite(float(tau))
+    assert int(built) >= 1 and int(libs) >= 1 and Path(folder).parent == tmp  # compiled into a private folder
+    assert not list(tmp.iterdir()) and not home.exists()  # removed at exit; nothing in the user's cache
+
+
+def test_with_the_cache_off_nothing_is_built_in_the_background(monkeypatch) -> None:
+    import casadi as ca
+
+    monkeypatch.setenv("CAPAMAN_OPT_CACHE", "off")
+    x = ca.SX.sym("x", 2)
+    fun = ca.Function("bg_probe_off", [x], [ca.cos(x) * x[1]])
+    assert not compiled.compile_later(fun, "-O1")
+    assert compiled.building() == []
