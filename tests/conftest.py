@@ -43,6 +43,14 @@ def _no_cached_records_or_rooms() -> Iterator[None]:
     yield
 
 
+@pytest.fixture(autouse=True)
+def _no_background_builds(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The CLI lets a fit compile its Hessian kernel at -O1 in the background for later runs: in the
+    session's cache (removed at its end) that is a minute of a core for nothing, and a compiler that
+    outlives pytest. tests/model/test_compiled.py tests the background builds themselves."""
+    monkeypatch.setattr("capaman_opt.quake.fit.kernel.allow_background_compile", lambda on=True: None)
+
+
 @pytest.fixture
 def records_dir() -> Path:
     """The test records folder (``tests/data/records``)."""

@@ -33,13 +33,16 @@ def _run(code: str, env: dict) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
 
 
+# A process's first lines: the model's torques evaluated once (``m``, ``tau`` and ``compiled`` defined).
+_EVAL = (
+    "import numpy as np; from capaman_opt import Model; from capaman_opt.model import compiled; m = Model(); "
+    "tau = m.torques(np.full((4, 3), 1.2), np.zeros((4, 3)), np.zeros((4, 3)))[0, 0]; "
+)
+
+
 def test_a_second_process_loads_the_library_without_compiling(tmp_path: Path) -> None:
     env = {**os.environ, "CAPAMAN_OPT_CACHE": str(tmp_path)}
-    code = (
-        "import numpy as np; from capaman_opt import Model; m = Model(); "
-        "print(m.torques(np.full((4, 3), 1.2), np.zeros((4, 3)), np.zeros((4, 3)))[0, 0]); "
-        "from capaman_opt.model import compiled; print(compiled.built_count())"
-    )
+    code = _EVAL + "print(tau); print(compiled.built_count())"
     first = _run(code, env)
     assert first.returncode == 0, first.stderr
     assert first.stdout.split()[-1] == "1"  # this process compiled the torque library
@@ -108,9 +111,8 @@ def test_with_the_cache_off_the_model_is_compiled_into_a_folder_removed_at_exit(
     tmp.mkdir()
     env = {**os.environ, "CAPAMAN_OPT_CACHE": "off", "HOME": str(home), "TMPDIR": str(tmp)}
     env.pop("XDG_CACHE_HOME", None)
-    code = (
-        "import numpy as np; from capaman_opt import Model; from capaman_opt.model import compiled; m = Model(); "
-        "print(m.compiled, m.torques(np.full((4, 3), 1.2), np.zeros((4, 3)), np.zeros((4, 3)))[0, 0]); "
+    code = _EVAL + (
+        "print(m.compiled, tau); "
         "print(compiled.built_count(), compiled.cache_dir(), len(list(compiled.cache_dir().glob('*.so'))))"
     )
     res = _run(code, env)
