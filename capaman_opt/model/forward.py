@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from capaman_opt.caching import PerModel
+from capaman_opt.caching import LRU, PerModel
 from capaman_opt.errors import InputError
 from capaman_opt.model.model import Model
 
@@ -106,8 +106,8 @@ class ForwardDynamics:
             "rk4", [x, u0, um, u1, hs, cv, cc, eps], [self._rk4(x, u0, um, u1, hs, (cv, cc, eps))],
             ["x", "u0", "um", "u1", "h", *fric_names], ["x_next"],
         )  # fmt: skip
-        self._hold: dict[int, ca.Function] = {}
-        self._open: dict[int, ca.Function] = {}
+        self._hold = LRU(8)  # by substep count: a few controller periods and frictions a session
+        self._open = LRU(8)  # by interval count: every record length is a new one
 
     def _f(self, x: ca.SX, u: ca.SX, fric: tuple) -> ca.SX:
         return ca.vertcat(x[3:6], self.accel(x[0:3], x[3:6], u, *fric))
@@ -127,17 +127,16 @@ class ForwardDynamics:
         k = int(substeps)
         if k < 1:
             raise InputError(f"substeps: expected a whole number >= 1, got {substeps}")
-        if k not in self._hold:
-            x, u = ca.SX.sym("x", 6), ca.SX.sym("u", 3)
-            T = ca.SX.sym("T")
-            fric = (ca.SX.sym("c_v", 3), ca.SX.sym("c_c", 3), ca.SX.sym("omega_eps"))
-            y = x
-            for _ in range(k):
-                y = self._rk4(y, u, u, u, T / k, fric)
-            self._hold[k] = ca.Function(
-                f"hold_{k}", [x, u, T, *fric], [y], ["x", "u", "T", "c_v", "c_c", "omega_eps"], ["x_next"]
-            )
-        return self._hold[k]
+        return self._hold.get(k, lambda: self._build_hold(k))
+
+    def _build_hold(self, k: int) -> ca.Function:
+        x, u = ca.SX.sym("x", 6), ca.SX.sym("u", 3)
+        T = ca.SX.sym("T")
+        fric = (ca.SX.sym("c_v", 3), ca.SX.sym("c_c", 3), ca.SX.sym("omega_eps"))
+        y = x
+        for _ in range(k):
+            y = self._rk4(y, u, u, u, T / k, fric)
+        return ca.Function(f"hold_{k}", [x, u, T, *fric], [y], ["x", "u", "T", "c_v", "c_c", "omega_eps"], ["x_next"])
 
     def open_loop(
         self,
@@ -174,17 +173,18 @@ class ForwardDynamics:
                 f"open_loop: expected tau ({n}, 3) and tau_mid ({n - 1}, 3), got {tau.shape}, {tau_mid.shape}"
             )
         cv, cc, eps = friction if friction is not None else (np.zeros(3), np.zeros(3), 1.0)
-        if (n - 1) not in self._open:
-            x, u0, um, u1, h = (ca.SX.sym(s, d) for s, d in (("x", 6), ("u0", 3), ("um", 3), ("u1", 3), ("h", 1)))
-            fr = (ca.SX.sym("c_v", 3), ca.SX.sym("c_c", 3), ca.SX.sym("omega_eps"))
-            step = ca.Function("open_step", [x, u0, um, u1, h, *fr], [self._rk4(x, u0, um, u1, h, fr)])
-            self._open[n - 1] = step.mapaccum("open_loop", n - 1)
-        xs = self._open[n - 1](
+        xs = self._open.get(n - 1, lambda: self._build_open(n - 1))(
             np.asarray(x0, float).reshape(6), tau[:-1].T, tau_mid.T, tau[1:].T, np.diff(t)[None, :],
             np.asarray(cv, float), np.asarray(cc, float), float(eps),
         )  # fmt: skip
         xs = np.hstack([np.asarray(x0, float).reshape(6, 1), np.array(xs)]).T
         return OpenLoopResult(t, xs[:, 0:3], xs[:, 3:6])
+
+    def _build_open(self, intervals: int) -> ca.Function:
+        x, u0, um, u1, h = (ca.SX.sym(s, d) for s, d in (("x", 6), ("u0", 3), ("um", 3), ("u1", 3), ("h", 1)))
+        fr = (ca.SX.sym("c_v", 3), ca.SX.sym("c_c", 3), ca.SX.sym("omega_eps"))
+        step = ca.Function("open_step", [x, u0, um, u1, h, *fr], [self._rk4(x, u0, um, u1, h, fr)])
+        return step.mapaccum("open_loop", intervals)
 
 
 _FORWARD = PerModel(8)  # distinct drive inertias kept per model: a session plays a few drives

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from capaman_opt.caching import PerModel
+from capaman_opt.caching import LRU, PerModel
 from capaman_opt.model.forward import ForwardDynamics
 
 CHUNK = 2000  # ticks per mapaccum call: one progress report per chunk, and a bounded graph
@@ -112,7 +112,7 @@ class ServoLoop:
         self.tick = ca.Function("servo_tick", [z, r, ff, *p], [z_next, rec], names, ["z_next", "record"])
         u0, _, _, e0 = self._command(alpha, r, ff, ca.DM.zeros(3), e_prev, p)
         self.command = ca.Function("servo_command", [z, r, ff, *p], [u0, e0], names, ["u", "e"])
-        self._chunks: dict[int, ca.Function] = {}
+        self._chunks = LRU(4)  # by tick count: CHUNK, and the last chunk of each record length
 
     @staticmethod
     def _command(alpha: ca.SX, r: ca.SX, ff: ca.SX, integ: ca.SX, e_prev: ca.SX, p: list) -> tuple:
@@ -130,9 +130,7 @@ class ServoLoop:
 
     def chunk(self, n: int) -> ca.Function:
         """The tick Function accumulated over n ticks (cached by n)."""
-        if n not in self._chunks:
-            self._chunks[n] = self.tick.mapaccum(f"servo_{n}", n)
-        return self._chunks[n]
+        return self._chunks.get(n, lambda: self.tick.mapaccum(f"servo_{n}", n))
 
     def initial_state(
         self, alpha0: np.ndarray, alpha_dot0: np.ndarray, r0: np.ndarray, ff0: np.ndarray, prm: LoopParams
