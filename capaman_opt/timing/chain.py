@@ -38,9 +38,14 @@ NEAR = 0.03  # rows within this fraction of b of their bound at the start enter 
 SHRINK = 0.999  # the start: the greedy profile scaled into the interior of the rows
 
 
-@functools.lru_cache(maxsize=1)
 def kernels() -> tuple[ca.Function, ca.Function]:
     """The two sweeps of a symmetric tridiagonal solve (diagonal d, off-diagonal e), ``CHUNK`` rows a call."""
+    return _kernels(compiled.enabled())
+
+
+@functools.lru_cache(maxsize=2)
+def _kernels(jit: bool) -> tuple[ca.Function, ca.Function]:
+    # keyed by whether compiling is on (CAPAMAN_OPT_JIT): the compiled sweeps are not the VM's bit for bit
     st = ca.SX.sym("st", 2)  # (c', r') of the previous row
     row = ca.SX.sym("row", 4)  # d_i, e_i-1, e_i, r_i
     den = row[0] - row[1] * st[0]

@@ -191,7 +191,6 @@ def _reduce(op, first: ca.SX, v: ca.SX) -> ca.SX:
     return out
 
 
-@functools.lru_cache(maxsize=4)
 def kernels(width: int) -> tuple[ca.Function, ca.Function]:
     """The backward and forward sweeps over ``CHUNK`` stages of ``width`` rows, compiled (once per machine).
 
@@ -200,6 +199,12 @@ def kernels(width: int) -> tuple[ca.Function, ca.Function]:
     (rows with a positive coefficient of b_i bound it from above: U; the others from below: L).
     forward: b_i and [hi of K_i+1, FA, FB] -> b_i+1 = min(hi, min(FA - FB b_i)).
     """
+    return _kernels(width, compiled.enabled())
+
+
+@functools.lru_cache(maxsize=4)
+def _kernels(width: int, jit: bool) -> tuple[ca.Function, ca.Function]:
+    # keyed by whether compiling is on (CAPAMAN_OPT_JIT): the compiled sweeps are not the VM's bit for bit
     w = width
     k = ca.SX.sym("K", 2)
     d = ca.SX.sym("d", 4 + 6 * w)
