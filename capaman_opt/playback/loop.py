@@ -19,13 +19,13 @@ table in chunks of ``CHUNK`` ticks, each one call of a cached ``mapaccum`` Funct
 
 from __future__ import annotations
 
-import weakref
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 
+from capaman_opt.caching import LRU, PerModel
 from capaman_opt.model.forward import ForwardDynamics
 
 CHUNK = 2000  # ticks per mapaccum call: one progress report per chunk, and a bounded graph
@@ -112,7 +112,7 @@ class ServoLoop:
         self.tick = ca.Function("servo_tick", [z, r, ff, *p], [z_next, rec], names, ["z_next", "record"])
         u0, _, _, e0 = self._command(alpha, r, ff, ca.DM.zeros(3), e_prev, p)
         self.command = ca.Function("servo_command", [z, r, ff, *p], [u0, e0], names, ["u", "e"])
-        self._chunks: dict[int, ca.Function] = {}
+        self._chunks = LRU(4)  # by tick count: CHUNK, and the last chunk of each record length
 
     @staticmethod
     def _command(alpha: ca.SX, r: ca.SX, ff: ca.SX, integ: ca.SX, e_prev: ca.SX, p: list) -> tuple:
@@ -130,9 +130,7 @@ class ServoLoop:
 
     def chunk(self, n: int) -> ca.Function:
         """The tick Function accumulated over n ticks (cached by n)."""
-        if n not in self._chunks:
-            self._chunks[n] = self.tick.mapaccum(f"servo_{n}", n)
-        return self._chunks[n]
+        return self._chunks.get(n, lambda: self.tick.mapaccum(f"servo_{n}", n))
 
     def initial_state(
         self, alpha0: np.ndarray, alpha_dot0: np.ndarray, r0: np.ndarray, ff0: np.ndarray, prm: LoopParams
@@ -158,15 +156,12 @@ def _rk4(fd: ForwardDynamics, x: ca.SX, u: ca.SX, h: ca.SX, fric: tuple, k1: ca.
     return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
-_LOOPS: weakref.WeakKeyDictionary[ForwardDynamics, dict[int, ServoLoop]] = weakref.WeakKeyDictionary()
+_LOOPS = PerModel(4)  # substep counts kept per plant: one per controller period and friction, a few a session
 
 
 def servo_loop(fd: ForwardDynamics, substeps: int) -> ServoLoop:
     """The ServoLoop of this plant and substep count, built once and cached beside the forward dynamics."""
-    per = _LOOPS.setdefault(fd, {})
-    if substeps not in per:
-        per[substeps] = ServoLoop(fd, substeps)
-    return per[substeps]
+    return _LOOPS.get(fd, substeps, lambda: ServoLoop(fd, substeps))
 
 
 def run_loop(
