@@ -56,30 +56,28 @@ def surveys(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     runs = {"sorted_w0": ("sorted", "0"), "reversed_w1": ("reversed", "1"), "shuffled_w2": ("shuffled", "2"),
             "sorted_w2": ("sorted", "2")}  # fmt: skip
     out: dict[str, Path] = {}
-    with pytest.MonkeyPatch.context() as mp:
-        mp.delenv("CAPAMAN_OPT_ROOMS_CACHE", raising=False)  # the disk caches on (the workers inherit it)
-        mp.delenv("CAPAMAN_OPT_PROCESSED_CACHE", raising=False)
-        for name, (order, workers) in runs.items():
-            d = base / name
-            assert main(["quake", "survey", *orders[order], *OPTIONS, "--workers", workers, "--out", str(d)]) == 0
-            out[name] = d
-        # a run killed part way: half of its rows were saved; the same command computes the rest
-        d = base / "resumed"
-        assert main(["quake", "survey", *orders["reversed"], *OPTIONS, "--workers", "0", "--out", str(d)]) == 0
-        kept = sorted((d / "rows").glob("*.json"))
-        for f in kept[::2]:
-            f.unlink()
-        (d / "survey.csv").unlink()
-        assert main(["quake", "survey", *orders["shuffled"], *OPTIONS, "--workers", "2", "--out", str(d)]) == 0
-        doc = json.loads((d / "survey.json").read_text())
-        assert 0 < doc["totals"]["reused"] < doc["totals"]["sets"]
-        out["resumed"] = d
-        # every set checked alone, in this process (whatever it did before)
-        for r in cat.read_survey_csv(out["sorted_w0"] / "survey.csv"):
-            files = r["record"].split(";")
-            code = main(["quake", "check", *files, *OPTIONS, "--out", str(base / "check" / r["set"])])
-            out[f"check:{r['set']}"] = base / "check" / r["set"]
-            assert code in (0, 2, 3)
+    # the disk caches are on, in the session's private folder (the workers inherit it)
+    for name, (order, workers) in runs.items():
+        d = base / name
+        assert main(["quake", "survey", *orders[order], *OPTIONS, "--workers", workers, "--out", str(d)]) == 0
+        out[name] = d
+    # a run killed part way: half of its rows were saved; the same command computes the rest
+    d = base / "resumed"
+    assert main(["quake", "survey", *orders["reversed"], *OPTIONS, "--workers", "0", "--out", str(d)]) == 0
+    kept = sorted((d / "rows").glob("*.json"))
+    for f in kept[::2]:
+        f.unlink()
+    (d / "survey.csv").unlink()
+    assert main(["quake", "survey", *orders["shuffled"], *OPTIONS, "--workers", "2", "--out", str(d)]) == 0
+    doc = json.loads((d / "survey.json").read_text())
+    assert 0 < doc["totals"]["reused"] < doc["totals"]["sets"]
+    out["resumed"] = d
+    # every set checked alone, in this process (whatever it did before)
+    for r in cat.read_survey_csv(out["sorted_w0"] / "survey.csv"):
+        files = r["record"].split(";")
+        code = main(["quake", "check", *files, *OPTIONS, "--out", str(base / "check" / r["set"])])
+        out[f"check:{r['set']}"] = base / "check" / r["set"]
+        assert code in (0, 2, 3)
     return out
 
 
@@ -202,7 +200,6 @@ def test_a_home_does_not_depend_on_the_sets_chosen_before(
     disk), with a cache small enough to evict what a search is using: the same home, bit for bit."""
     monkeypatch.setattr(home, "ROOM_CACHE_SIZE", room_cache)
     monkeypatch.setenv("CAPAMAN_OPT_CACHE", str(rooms_folder))
-    monkeypatch.delenv("CAPAMAN_OPT_ROOMS_CACHE", raising=False)
     home._ROOMS.pop(shared_model, None)
     for i in [*before, which]:
         axes, demand = SETS[i]
