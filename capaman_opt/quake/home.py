@@ -14,13 +14,12 @@ second record (any demand ratios on the same axes) finds most of them there.
 from __future__ import annotations
 
 import math
-import weakref
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from capaman_opt.caching import LRU
+from capaman_opt.caching import PerModel
 from capaman_opt.errors import InputError
 from capaman_opt.limits import Limits, within
 from capaman_opt.model.model import IKResult, Model, cone_angle
@@ -87,7 +86,7 @@ def kinematic_ok(model: Model, limits: Limits, ik: IKResult, ik_cond_max: float)
 
 
 ROOM_CACHE_SIZE = 2048  # rooms (one ray each) kept per model: a home search visits ~40 angles x axes x signs
-_ROOMS: weakref.WeakKeyDictionary[Model, LRU] = weakref.WeakKeyDictionary()
+_ROOMS = PerModel(ROOM_CACHE_SIZE)  # a ray's room is the same bits whatever else was solved with it
 _RAY = np.linspace(0.0, 1.0, 81) ** 2  # ray samples as a fraction of the reach: fine near home
 _RAY_CHUNK = 8  # ray samples solved per step: a ray stops at its first failing chunk
 _REFINE_LEVELS = 3  # each level shrinks the first failure's bracket five-fold with 4 IK samples
@@ -190,28 +189,24 @@ def axis_rooms(model: Model, limits: Limits, rays: Sequence[Ray], *, ik_cond_max
     Rays already solved for this model, limits and IK bound come from a bounded cache
     (they depend on nothing else); the others are solved together, in one IK call per step.
     """
-    cache = _ROOMS.get(model)
-    if cache is None:
-        cache = _ROOMS[model] = LRU(ROOM_CACHE_SIZE)
+    cache = _ROOMS.of(model)
     keys = [(limits, float(ik_cond_max), r) for r in rays]
     # The known rooms are read before the new ones go in: storing those may evict rooms this call
-    # found (the cache is bounded), which must still be this call's answer (a room read back from
-    # the cache after the insertions came back NaN, and the home then depended on what was solved before).
+    # found (the cache is bounded), which must still be this call's answer (read back after the
+    # insertions they came back NaN, and the home then depended on what the process had solved before).
     out = np.array([cache.get(k, lambda: math.nan) if k in cache else math.nan for k in keys])
     todo = [i for i, k in enumerate(keys) if k not in cache]
     if todo:
         fresh = _ray_rooms(model, limits, [rays[i] for i in todo], ik_cond_max)
         for i, v in zip(todo, fresh, strict=True):
             out[i] = float(v)
-            cache.get(keys[i], lambda v=v: float(v))
+            cache.put(keys[i], float(v))
     return out
 
 
 def known_rooms(model: Model, limits: Limits, ik_cond_max: float = IK_COND_MAX) -> dict[Ray, float]:
     """The rooms solved so far in this process for this model, limits and IK bound, by ray (m)."""
-    cache = _ROOMS.get(model)
-    if cache is None:
-        return {}
+    cache = _ROOMS.of(model)
     want = (limits, float(ik_cond_max))
     return {k[2]: v for k, v in cache.items() if k[:2] == want and math.isfinite(v)}
 
@@ -219,11 +214,9 @@ def known_rooms(model: Model, limits: Limits, ik_cond_max: float = IK_COND_MAX) 
 def add_rooms(model: Model, limits: Limits, rooms: dict[Ray, float], ik_cond_max: float = IK_COND_MAX) -> None:
     """Rooms solved before (e.g. by an earlier run, read from a disk cache) for this model, limits
     and IK bound: :func:`axis_rooms` takes them instead of solving their rays again."""
-    cache = _ROOMS.get(model)
-    if cache is None:
-        cache = _ROOMS[model] = LRU(ROOM_CACHE_SIZE)
+    cache = _ROOMS.of(model)
     for ray, v in rooms.items():
-        cache.get((limits, float(ik_cond_max), ray), lambda v=v: float(v))
+        cache.put((limits, float(ik_cond_max), ray), float(v))
 
 
 def axis_room(

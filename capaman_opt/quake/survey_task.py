@@ -26,13 +26,13 @@ import math
 import os
 import time
 import traceback
-from collections import OrderedDict
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from capaman_opt.caching import LRU
 from capaman_opt.errors import InputError
 from capaman_opt.limits import DEG
 from capaman_opt.quake.home import HomeChoice
@@ -54,8 +54,7 @@ class WorkerSetup:
     model: Any = None
 
 
-_SETUPS: OrderedDict[str, WorkerSetup] = OrderedDict()
-_SETUPS_MAX = 4  # run keys kept per process (a worker serves one survey at a time, usually)
+_SETUPS = LRU(4)  # run keys kept per process (a worker serves one survey at a time, usually)
 
 
 def worker_setup(spec: RunSpec) -> WorkerSetup:
@@ -66,17 +65,13 @@ def worker_setup(spec: RunSpec) -> WorkerSetup:
     """
     from capaman_opt.io import problem_file
 
-    s = _SETUPS.get(spec.key)
-    if s is not None:
-        _SETUPS.move_to_end(spec.key)
-        return s
-    problem = None
-    if spec.problem_text is not None:
-        problem = problem_file.loads(spec.problem_text, Path(spec.problem_file or "problem.toml"))
-    s = _SETUPS[spec.key] = WorkerSetup(problem)
-    while len(_SETUPS) > _SETUPS_MAX:
-        _SETUPS.popitem(last=False)
-    return s
+    def make() -> WorkerSetup:
+        problem = None
+        if spec.problem_text is not None:
+            problem = problem_file.loads(spec.problem_text, Path(spec.problem_file or "problem.toml"))
+        return WorkerSetup(problem)
+
+    return _SETUPS.get(spec.key, make)
 
 
 @dataclass

@@ -24,6 +24,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from testdata import RECORDS, ROOT
 
+from capaman_opt.caching import PerModel
 from capaman_opt.cli import main
 from capaman_opt.io import catalogue as cat
 from capaman_opt.io import rooms
@@ -145,13 +146,14 @@ SETS = [
 
 _FRESH = """
 import json, sys
+from capaman_opt.caching import PerModel
 from capaman_opt.model.model import Model
 from capaman_opt.quake import home
 from capaman_opt.quake.defaults import DEFAULT_LIMITS
 sets = json.loads(sys.argv[1])
 out = []
 for axes, demand in sets:  # each in a process of its own would be slower and no fresher: nothing is cached yet
-    home._ROOMS.clear()
+    home._ROOMS = PerModel(home.ROOM_CACHE_SIZE)
     h = home.choose_home(Model(), DEFAULT_LIMITS, axes, demand)
     out.append({"alpha": [a.hex() for a in h.alpha.tolist()],
                 "room": {a: {k: v.hex() for k, v in r.items()} for a, r in h.room.items()}})
@@ -198,9 +200,8 @@ def test_a_home_does_not_depend_on_the_sets_chosen_before(
 ) -> None:  # fmt: skip
     """Any sequence of other sets, through the check's own path (rooms in memory, bounded, and on
     disk), with a cache small enough to evict what a search is using: the same home, bit for bit."""
-    monkeypatch.setattr(home, "ROOM_CACHE_SIZE", room_cache)
+    monkeypatch.setattr(home, "_ROOMS", PerModel(room_cache))
     monkeypatch.setenv("CAPAMAN_OPT_CACHE", str(rooms_folder))
-    home._ROOMS.pop(shared_model, None)
     for i in [*before, which]:
         axes, demand = SETS[i]
         h = rooms.resolve_home(_Motion(axes, demand), shared_model, DEFAULT_LIMITS, None)
@@ -209,14 +210,14 @@ def test_a_home_does_not_depend_on_the_sets_chosen_before(
     assert {a: {k: v.hex() for k, v in r.items()} for a, r in h.room.items()} == ref["room"]
 
 
-def test_rooms_found_in_the_cache_stay_the_answer_when_new_rooms_evict_them(shared_model: Model,
-                                                                          monkeypatch: pytest.MonkeyPatch) -> None:
+def test_rooms_found_in_the_cache_stay_the_answer_when_new_rooms_evict_them(
+    shared_model: Model, monkeypatch: pytest.MonkeyPatch
+) -> None:
     """The bug the property test found first: a full cache, one known ray and one new ray in a call."""
-    monkeypatch.setattr(home, "ROOM_CACHE_SIZE", 4)
-    home._ROOMS.pop(shared_model, None)
+    monkeypatch.setattr(home, "_ROOMS", PerModel(4))
     r1, r2 = (home.Ray((a, a, a), "x", 1.0) for a in (math.radians(60), math.radians(61)))
     alone = home.axis_rooms(shared_model, DEFAULT_LIMITS, [r1, r2])
-    home._ROOMS.pop(shared_model, None)
+    home._ROOMS.of(shared_model).clear()
     first = home.axis_rooms(shared_model, DEFAULT_LIMITS, [r1])
     fill = [home.Ray((a, a, a), "x", 1.0) for a in np.radians([40.0, 41.0, 42.0])]
     home.axis_rooms(shared_model, DEFAULT_LIMITS, fill)  # r1 is now the least recently used of a full cache
