@@ -91,7 +91,7 @@ def _sets(args: argparse.Namespace, prob: SurveyProblem | None) -> list[sv.Recor
     dup = next((i for i in ids if ids.count(i) > 1), None)
     if dup is not None:
         raise InputError(f"set id {dup!r} is declared twice (a catalogue and files, or two catalogues)")
-    return sorted(sets, key=lambda s: s.id)  # the table's order does not depend on the order of the inputs
+    return sets
 
 
 def _spec(args: argparse.Namespace, prob: SurveyProblem | None) -> sv.RunSpec:

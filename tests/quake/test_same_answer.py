@@ -87,7 +87,8 @@ def test_survey_csv_is_byte_identical_across_orders_workers_and_resumption(surve
     ref = texts["sorted_w0"]
     rows = cat.read_survey_csv(surveys["sorted_w0"] / "survey.csv")
     assert len(rows) == 13 and sum(r["status"] == "ok" for r in rows) == 12
-    assert [r["set"] for r in rows] == sorted(r["set"] for r in rows)
+    firsts = [r["record"].split(";")[0] for r in rows]
+    assert firsts == sorted(firsts)  # sets in the order of their files' paths, whatever order they came in
     for k, t in texts.items():
         assert t == ref, f"{k}: survey.csv differs from sorted_w0's"
 

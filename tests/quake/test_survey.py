@@ -73,7 +73,7 @@ def _rows(out: Path) -> dict[str, dict[str, str]]:
 
 def test_error_rows_never_stop_the_survey(serial: Path) -> None:
     rows = _rows(serial)
-    assert list(rows) == SETS
+    assert list(rows) == SETS  # a catalogue's sets in its own order
     for s in ("elc180", "elcentro_ns", "elc_up"):
         assert rows[s]["status"] == "ok" and rows[s]["feasible"] == "true" and rows[s]["error"] == ""
         assert float(rows[s]["peak_torque_Nm"]) > 0 and float(rows[s]["pga_mps2"]) > 0
