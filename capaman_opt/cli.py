@@ -9,12 +9,9 @@ work and returns the exit code. Exit codes: 0 success, 2 malformed input,
 from __future__ import annotations
 
 import argparse
-import atexit
 import importlib
 import logging
-import os
 import sys
-import threading
 from collections.abc import Iterable
 
 from capaman_opt import __version__
@@ -55,7 +52,7 @@ def build_parser(verbs: Iterable[str] | None = None) -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the console script; returns the exit code."""
+    """Entry point of the console script (which ends with ``sys.exit`` of it); returns the exit code."""
     argv = sys.argv[1:] if argv is None else list(argv)
     verb = next((a for a in argv if not a.startswith("-")), None)  # the global options take no values
     parser = build_parser([verb] if verb in VERBS else [])
@@ -75,27 +72,5 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
-def entry() -> None:
-    """The console script: ``main``, then the process ends without freeing its objects.
-
-    The interpreter's finalisation frees every CasADi object a verb built (NLP solvers,
-    derivative graphs, loaded libraries): 0.05-0.1 s at the end of an ``optimise`` or a
-    ``quake check``, for nothing, since every file is written and closed by then. So once
-    ``main`` has returned, the exit handlers run and the standard streams are flushed, and the
-    process exits at once. While another thread is alive (a Dask client's, say) the
-    interpreter ends as usual, which waits for it.
-    """
-    code = main()  # argparse's SystemExit (--help, --version, a usage error) ends as usual
-    if threading.active_count() > 1:
-        sys.exit(code)
-    atexit._run_exitfuncs()  # logging's flush, temporary folders: what the interpreter would run
-    try:
-        sys.stdout.flush()
-        sys.stderr.flush()
-    except OSError:  # e.g. a closed pipe: the interpreter's own exit code for an unflushable stdout
-        code = 120
-    os._exit(code)
-
-
 if __name__ == "__main__":  # pragma: no cover
-    entry()
+    sys.exit(main())

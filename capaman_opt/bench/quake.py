@@ -16,8 +16,7 @@ cache) or the issue's target, and the ratio. The records are the package's own (
   record (``CAPAMAN_OPT_PROCESSED_CACHE=0``; the home's rooms from the runs before, as on a
   machine that has checked a record before; and, for the 41 s record, without them too:
   ``CAPAMAN_OPT_ROOMS_CACHE=0``) and again (its processed record read from the cache),
-  against the same command on the VM path in one process (``CAPAMAN_OPT_JIT=0
-  CAPAMAN_OPT_FORK=0``);
+  against the same command on the VM path (``CAPAMAN_OPT_JIT=0``);
 - **quake fit end to end**: the shipped 10 s window (target 5 s) with the compiled problems in
   the cache against a cold cache (everything compiled first); with ``quick`` off, the whole
   90 s record (target 2 min).
@@ -87,7 +86,7 @@ print(os.waitstatus_to_exitcode(status), usage.ru_maxrss)
 """
 
 
-VM = {"CAPAMAN_OPT_JIT": "0", "CAPAMAN_OPT_FORK": "0"}
+VM = {"CAPAMAN_OPT_JIT": "0"}
 FRESH = {"CAPAMAN_OPT_PROCESSED_CACHE": "0"}  # the record processed again: its first check on this machine
 COLD = {**FRESH, "CAPAMAN_OPT_ROOMS_CACHE": "0"}  # and the home's rays solved again: the machine's first check
 
@@ -235,7 +234,7 @@ def run_check_e2e(print_line: Callable[[str], None], quick: bool) -> None:
         t_new = _cli(args, FRESH, repeat=1 if quick else 3)[0]
         t_cold = _cli(args, COLD, repeat=1 if quick else 2)[0]
         t_vm = _cli(args, {**VM, **FRESH})[0] if not quick else math.nan
-        vm = "" if quick else f"; the VM path in one process {t_vm:.2f} s ({t_vm / t_new:.1f}x the first check)"
+        vm = "" if quick else f"; the VM path {t_vm:.2f} s ({t_vm / t_new:.1f}x the first check)"
         print_line(
             f"quake check end to end: El Centro 180, {window.split(',')[1]} s at its own rate (100 Hz), both scale "
             f"searches: {t_new:.2f} s the first check of the record (processed again, the home's rooms from earlier "
@@ -252,8 +251,8 @@ def run_check_e2e(print_line: Callable[[str], None], quick: bool) -> None:
         t_vm, mb_vm, _ = _cli(args, {**VM, **FRESH})
         print_line(
             f"quake check end to end: {what}, 90 s at 0.005 s (18001 samples), both scale searches: {t_new:.2f} s, "
-            f"{mb_new:.0f} MB the first check of the record, {t:.2f} s again (targets 5 s, 500 MB); the VM path in "
-            f"one process {t_vm:.1f} s ({t_vm / t_new:.1f}x the first check); exit {code}"
+            f"{mb_new:.0f} MB the first check of the record, {t:.2f} s again (targets 5 s, 500 MB); the VM path "
+            f"{t_vm:.1f} s ({t_vm / t_new:.1f}x the first check); exit {code}"
         )
 
 

@@ -27,15 +27,15 @@ from pathlib import Path
 from typing import Any
 
 from capaman_opt import timing
-from capaman_opt.commands.progress import ProgressLine  # noqa: F401 (re-exported: scripts use it)
+from capaman_opt.commands.progress import ProgressLine
 from capaman_opt.errors import InfeasibleError, SolverError
 from capaman_opt.io import export, problem_file
+from capaman_opt.io.result_dir import result_dir
 from capaman_opt.io.timing_problem import from_problem
-from capaman_opt.plots import png_bytes, warm_up
+from capaman_opt.plots import png_bytes
 from capaman_opt.timing import OBJECTIVE_UNITS as UNITS
 
 from . import out_dir
-from .prefork import Prefork, in_two
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -97,31 +97,20 @@ def record(problem: problem_file.Problem, res: timing.TimingResult, rate_hz: flo
     return d
 
 
-FIGURE_MODULES = ("matplotlib.figure", "matplotlib.backends.backend_agg", "capaman_opt.plots.timing")
-
-
 def render_figures(res: timing.TimingResult, limits: Any, label: str) -> dict[str, bytes]:
-    """The two figures of a result as PNG bytes (``plots.timing``, at its DPI), drawn side by side
-    in two processes."""
+    """The two figures of a result as PNG bytes (``plots.timing``, at its DPI)."""
     from capaman_opt.plots import timing as timing_plots
 
-    return in_two({
-        "timing.png": lambda: png_bytes(timing_plots.timing_figure(res, limits, label), timing_plots.DPI),
-        "phase_plane.png": lambda: png_bytes(timing_plots.phase_figure(res, f"{label}: phase plane"), timing_plots.DPI),
-    })  # fmt: skip
+    return {
+        "timing.png": png_bytes(timing_plots.timing_figure(res, limits, label), timing_plots.DPI),
+        "phase_plane.png": png_bytes(timing_plots.phase_figure(res, f"{label}: phase plane"), timing_plots.DPI),
+    }
 
 
 def run(args: argparse.Namespace) -> int:
     """Parse -> solve -> print -> write; returns the exit code (raises for exit 3)."""
     problem = problem_file.load(Path(args.problem))
     tp, tr = from_problem(problem)
-    # matplotlib loads in a child while this process solves; the child then draws the figures
-    with Prefork(FIGURE_MODULES, then=warm_up) as figures:
-        return _solve_and_write(args, problem, tp, tr, figures)
-
-
-def _solve_and_write(args: argparse.Namespace, problem: problem_file.Problem, tp: Any, tr: Any,
-                     figures: Prefork) -> int:  # fmt: skip
     line = ProgressLine(sys.stderr)
     try:
         res = timing.solve(tp, tr, progress=line)
@@ -135,16 +124,14 @@ def _solve_and_write(args: argparse.Namespace, problem: problem_file.Problem, tp
     write = res.schedule is not None and (res.optimal or args.force)
     if write:
         label = f"{name}: {res.objective}" + ("" if res.optimal else " (NOT OPTIMAL)")
-        figures.submit(render_figures, res, tp.limits, label)  # drawn there while the table is sampled here
         rate = problem.export.rate_hz
         ev = tp.model.evaluate(res.sample_rate(rate))
-        cols = export.trajectory_columns(ev)
-        # The figures are rendered before anything is written: a plotting failure then leaves DIR untouched.
-        for fname, png in figures.result().items():
-            with export.atomic_open(d / fname, "wb") as fh:
-                fh.write(png)
-        export.write_csv(d / "crank_table.csv", cols)
-        export.write_json(d / "crank_table.json", record(problem, res, rate, ev.traj.n))
+        images = render_figures(res, tp.limits, label)
+        with result_dir(d) as staged:  # the table, its record and the figures: one result
+            for fname, png in images.items():
+                export.write_bytes(staged / fname, png)
+            export.write_csv(staged / "crank_table.csv", export.trajectory_columns(ev))
+            export.write_json(staged / "crank_table.json", record(problem, res, rate, ev.traj.n))
     if res.optimal:
         unit = f" {UNITS[res.objective]}" if UNITS[res.objective] else ""
         ini = res.initial

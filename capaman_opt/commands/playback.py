@@ -20,6 +20,7 @@ import numpy as np
 
 from capaman_opt.errors import InfeasibleError, InputError
 from capaman_opt.io import export, playback_problem, problem_file
+from capaman_opt.io.result_dir import result_dir
 from capaman_opt.limits import Limits
 from capaman_opt.model.model import Model
 from capaman_opt.playback import CrankTable, PlaybackResult, PlaybackSettings, play
@@ -134,17 +135,19 @@ def run(args: argparse.Namespace) -> int:
         line.close()
     name = _name(args, problem)
     d = out_dir(args.out, f"playback_{name}")
-    # Render the figures before writing anything: a plotting failure then leaves DIR untouched.
     from capaman_opt.plots import playback as plots
 
     files = ["playback.json", "played.csv", "playback.png"]
-    export.save_figure(d / "playback.png", lambda: plots.playback_figure(res, f"{name}: playback of {table.source}"))
-    if other is not None:
-        on, off = (res, other) if res.settings.feedforward else (other, res)
-        export.save_figure(d / "feedforward.png", lambda: plots.feedforward_figure(on, off, f"{name}: feed-forward"))
-        files.append("feedforward.png")
-    export.write_csv(d / "played.csv", played_columns(res), blank_nan=("t_record_s",))
-    export.write_json(d / "playback.json", record(res, table, problem, other) | {"limits_from": limits_from})
+    with result_dir(d) as staged:  # a failure part way leaves DIR's previous result as it was
+        export.save_figure(staged / "playback.png",
+                           lambda: plots.playback_figure(res, f"{name}: playback of {table.source}"))  # fmt: skip
+        if other is not None:
+            on, off = (res, other) if res.settings.feedforward else (other, res)
+            export.save_figure(staged / "feedforward.png",
+                               lambda: plots.feedforward_figure(on, off, f"{name}: feed-forward"))  # fmt: skip
+            files.append("feedforward.png")
+        export.write_csv(staged / "played.csv", played_columns(res), blank_nan=("t_record_s",))
+        export.write_json(staged / "playback.json", record(res, table, problem, other) | {"limits_from": limits_from})
     _print(name, res, other, d, files)
     if not res.ok:
         more = len(res.message) - 1

@@ -16,30 +16,24 @@ Each verb is parse -> ``io.quake_problem.read`` -> ``quake.runs`` -> ``io.export
 problem-file tables read ([quake], [quake.fit], [processing]) are described in
 ``io.quake_problem``. The long steps say how far they are on stderr (``progress``: the
 IK over the record, each search step with its bracket; the fit's build, window k of n,
-IPOPT's iteration, objective, infeasibility and an ETA). Work that does not depend on
-what follows runs in a forked process meanwhile (``in_child``; ``CAPAMAN_OPT_FORK=0``
-turns it off): check's figures, and its time-scale search then the crank table's check
-and CSV, during the length-scale search; two of fit's figures during the other two.
+IPOPT's iteration, objective, infeasibility and an ETA). Each runs its steps one after the
+other in this process, then draws the figures and writes every file as one result
+(``io.result_dir``: a failure part way leaves the folder's previous result as it was).
 """
 
 from __future__ import annotations
 
 import argparse
-import contextlib
-import importlib
 import math
 import sys
-import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from capaman_opt.errors import CapamanError
-from capaman_opt.plots import png_bytes, warm_up
+from capaman_opt.plots import png_bytes
 
 from . import out_dir, quake_survey
-from .prefork import Prefork, in_child, in_two
 from .progress import ProgressLine, ipopt_text
 from .quake_options import add_record_options, option_values
 
@@ -84,18 +78,16 @@ def _job(args: argparse.Namespace) -> runs.QuakeJob:
 
 
 def _draw(figs: dict[str, Callable[[], Any]]) -> dict[str, bytes]:
-    """Each figure drawn to PNG bytes (matplotlib Figures, no pyplot state to close), in two processes
-    (``in_two``: list the longest first)."""
-    return in_two({fname: (lambda make=make: png_bytes(make(), 110)) for fname, make in figs.items()})
+    """Each figure drawn to PNG bytes (matplotlib Figures, no pyplot state to close), in order."""
+    return {fname: png_bytes(make(), 110) for fname, make in figs.items()}
 
 
 def _save(d: Path, images: dict[str, bytes]) -> list[str]:
-    """Write PNG bytes into DIR, each file atomically."""
+    """Write PNG bytes into ``d`` (a result's staging folder), each file atomically; returns their names."""
     from capaman_opt.io import export
 
     for fname, data in images.items():
-        with export.atomic_open(d / fname, "wb") as fh:
-            fh.write(data)
+        export.write_bytes(d / fname, data)
     return list(images)
 
 
@@ -116,98 +108,64 @@ def _check_text(info: dict) -> tuple[str, str, bool]:
 
 
 def run_check(args: argparse.Namespace) -> int:
-    """``quake check``: parse -> check (+ scale searches) -> write; returns the exit code.
+    """``quake check``: parse -> check (+ scale searches) -> figures -> write; returns the exit code.
 
-    A process forked at once loads matplotlib while this one reads, processes and checks the
-    record; it draws the figures from the verdict while this one searches the length scale.
-    The time-scale search runs in a third process, which then checks the table on the export
-    grid and writes it. The figures are saved, then report.json, once all are done.
+    The check, the export grid's check and both searches run here, one after the other
+    (``runs.run_check``); then the figures are drawn and the crank table (when feasible), the
+    figures and report.json written as one result (``result_dir``).
     """
     from capaman_opt.io import export
-
-    with Prefork(CHECK_FIGURE_MODULES, then=warm_up) as figures:  # matplotlib loads there while the IK runs here
-        job = _job(args)
-        t_start = time.perf_counter()
-        d = out_dir(args.out, job.name)
-        run, images = _check_run(job, d, figures)
-    report = run.report
-    report["elapsed_s"] = time.perf_counter() - t_start
-    written = _save(d, images)
-    if report["feasible"] and run.table_entry is not None:
-        report["crank_table"] = run.table_entry
-        written.append("crank_table.csv")
-    else:
-        report["crank_table"] = None
-    report["files"] = ["report.json", *written]
-    report["versions"] = export.versions()
-    export.write_json(d / "report.json", report)
-    _print_check(job.name, report, d, checked=_checked(run.check.checks))
-    return 0 if report["feasible"] else 3
-
-
-def _check_run(job: runs.QuakeJob, d: Path, figures: Prefork) -> tuple[runs.CheckRun, dict[str, bytes]]:
-    """The check with its searches; the figures drawn by ``figures`` from the record's verdict, the
-    table checked and written by the time-scale search's process (by this one without searches).
-    Returns the run and the images."""
+    from capaman_opt.io.result_dir import result_dir
     from capaman_opt.quake import runs
 
+    job = _job(args)
+    t_start = time.perf_counter()
+    d = out_dir(args.out, job.name)
     line = ProgressLine(sys.stderr)
-    joins: list[Callable[[], Any]] = []
 
     def show(info: dict) -> None:
         phase, text, final = _check_text(info)
         line.show(phase, text, final=final)
 
-    def checked(run: runs.CheckRun) -> None:
-        title = f"{job.name}: L = {job.similitude.resolved_length_scale():.4g}, T = {run.target.time_scale:.4g}"
-        figures.submit(_check_figures, run.target, run.check, run.report, title)
-        joins.append(figures.result)
-
-    def aside(work: Callable[[], Any]) -> Callable[[], Any]:
-        return in_child(work, "a scale search or the crank table")
-
     try:
-        run = runs.run_check(job, progress=show, checked=checked, aside=aside, tabled=lambda r: _check_table(d, r))
-    except BaseException:
-        for join in joins:  # reap the drawer; the first error is the one to tell
-            with contextlib.suppress(CapamanError):
-                join()
-        raise
+        run = runs.run_check(job, progress=show)
     finally:
         line.close()
-    return run, joins[0]()
+    report = run.report
+    title = f"{job.name}: L = {job.similitude.resolved_length_scale():.4g}, T = {run.target.time_scale:.4g}"
+    images = _check_figures(run.target, run.check, report, title)
+    report["elapsed_s"] = time.perf_counter() - t_start
+    with result_dir(d) as staged:
+        written = _save(staged, images)
+        if report["feasible"] and run.table is not None:
+            report["crank_table"] = runs.table_report(run.table, job.export_rate_hz)
+            cols = export.trajectory_columns(run.table.evaluation)
+            cols["t_record_s"] = run.table.target.t_record
+            export.write_csv(staged / "crank_table.csv", cols, blank_nan=("t_record_s",))
+            written.append("crank_table.csv")
+        else:
+            report["crank_table"] = None
+        report["files"] = ["report.json", *written]
+        report["versions"] = export.versions()
+        export.write_json(staged / "report.json", report)
+    _print_check(job.name, report, d, checked=_checked(run.check.checks))
+    return 0 if report["feasible"] else 3
 
 
-# what the figures' process loads while it waits (the check's types included, so unpickling them is quick)
-CHECK_FIGURE_MODULES = ("matplotlib.figure", "matplotlib.backends.backend_agg", "capaman_opt.plots.quake",
-                        "capaman_opt.plots.peer", "capaman_opt.quake.feasibility")  # fmt: skip
 FIT_FIGURES = ("tracking.png", "torque_speed.png", "spectra.png", "parasitic_rotation.png", "peer_displacement.png")
 
 
 def _check_figures(target: Any, qc: Any, report: dict, title: str) -> dict[str, bytes]:
-    """The check's figures as PNG bytes (run by the figures' process: only what they need is sent)."""
+    """The check's figures as PNG bytes."""
     from capaman_opt.plots import peer as peer_plots
     from capaman_opt.plots import quake as quake_plots
 
-    images = _draw({
+    return _draw({
         "tracking.png": lambda: quake_plots.tracking(target, qc.evaluation, qc.valid, qc.violations, title),
         "torque_speed.png": lambda: quake_plots.torque_speed(qc, title),
         "parasitic_rotation.png": lambda: quake_plots.rotation(qc, title),
         **peer_plots.figures(target, peer_plots.read(report), title),
     })  # fmt: skip
-    return images
-
-
-def _check_table(d: Path, run: runs.CheckRun) -> None:
-    """The check's crank table written when feasible (else a stale one removed)."""
-    from capaman_opt.io import export
-
-    if run.report["feasible"] and run.table is not None:
-        cols = export.trajectory_columns(run.table.evaluation)
-        cols["t_record_s"] = run.table.target.t_record
-        export.write_csv(d / "crank_table.csv", cols, blank_nan=("t_record_s",))
-    else:
-        (d / "crank_table.csv").unlink(missing_ok=True)  # a stale table must not look like this run's
 
 
 def _fmt(v: Any, unit: str = "") -> str:
@@ -277,10 +235,8 @@ class _FitProgress:
     """``quake fit`` progress: the build, then window k of n with IPOPT's iteration, objective,
     infeasibility and an ETA from the windows done so far; one plain line per window off a terminal."""
 
-    def __init__(
-        self, line: ProgressLine, clock: Callable[[], float] = time.monotonic, on_solve: Callable[[], Any] | None = None
-    ) -> None:
-        self.line, self.clock, self.on_solve = line, clock, on_solve
+    def __init__(self, line: ProgressLine, clock: Callable[[], float] = time.monotonic) -> None:
+        self.line, self.clock = line, clock
         self.t0: float | None = None
         self.t_win = clock()
         self.done = 0
@@ -298,9 +254,6 @@ class _FitProgress:
             text = f"  building the window NLP ({info['n_windows']} window(s) of {info['nodes']} nodes)"
             self.line.show("build", text, final=True)
         elif info.get("stage") == "solve":
-            if self.on_solve is not None:  # e.g. the figures' imports, while IPOPT runs without the GIL
-                self.on_solve()
-                self.on_solve = None
             self.t0 = self.t_win = self.clock()
         elif info.get("stage") == "check":
             self.line.show("check", f"  dense check of the fitted motion ({info['samples']} samples)", final=True)
@@ -323,13 +276,13 @@ class _FitProgress:
 
 
 def run_fit(args: argparse.Namespace) -> int:
-    """``quake fit``: parse -> best feasible reproduction -> write; returns the exit code.
+    """``quake fit``: parse -> best feasible reproduction -> figures -> write; returns the exit code.
 
-    The figures' libraries (matplotlib, scipy's filters) are imported by a thread while IPOPT
-    solves (without the GIL).
+    The crank table (unless the fit may not be played and no ``--force``), the figures and
+    report.json are written as one result (``result_dir``).
     """
-    preload: list[threading.Thread] = []
     from capaman_opt.io import export
+    from capaman_opt.io.result_dir import result_dir
     from capaman_opt.quake import fit as quake_fit
     from capaman_opt.quake import runs
     from capaman_opt.quake.fit.kernel import allow_background_compile
@@ -339,7 +292,7 @@ def run_fit(args: argparse.Namespace) -> int:
     job = _job(args)
     t_start = time.perf_counter()
     line = ProgressLine(sys.stderr)
-    fp = _FitProgress(line, on_solve=lambda: preload.append(_preload(FIT_MODULES)))
+    fp = _FitProgress(line)
     try:
         run = runs.run_fit(job, progress=fp.window, iterations=fp.iteration, notify=fp.notify)
     finally:
@@ -350,12 +303,9 @@ def run_fit(args: argparse.Namespace) -> int:
     d = out_dir(args.out, f"{job.name}_fit" if not args.out else job.name)
     title = f"{job.name} fit: L = {target.length_scale:.4g}, T = {target.time_scale:.4g}"
     periods = quake_fit.spectrum_periods(res, target)
-    for th in preload:
-        th.join()
     from capaman_opt.plots import peer as peer_plots
     from capaman_opt.plots import quake as quake_plots
 
-    # The figures drawn in two processes (the longest first), then the table; all saved once drawn.
     images = _draw({
         "torque_speed.png": lambda: quake_plots.torque_speed_ev(ev, res.checks, job.limits, target, title),
         "tracking.png": lambda: quake_plots.tracking(target, ev, None, [], title),
@@ -364,11 +314,12 @@ def run_fit(args: argparse.Namespace) -> int:
         **peer_plots.figures(target, job.peer, title),
     })  # fmt: skip
     why = _fit_unfit(res, report)
-    table = _fit_table(d, run, why, args.force)
-    figs = _save(d, {k: images[k] for k in FIT_FIGURES if k in images})
-    report["files"] = ["report.json", *table, *figs]
-    report["versions"] = export.versions()
-    export.write_json(d / "report.json", report)
+    with result_dir(d) as staged:
+        table = _fit_table(staged, run, why, args.force)
+        figs = _save(staged, {k: images[k] for k in FIT_FIGURES if k in images})
+        report["files"] = ["report.json", *table, *figs]
+        report["versions"] = export.versions()
+        export.write_json(staged / "report.json", report)
     print(f"{job.name}: fit {res.status} ({'optimal' if res.optimal else 'not optimal'}): {res.message}")
     for ax, fd in (res.fidelity or {}).items():
         rel = fd.get("rms_error_rel")
@@ -389,29 +340,9 @@ def run_fit(args: argparse.Namespace) -> int:
     return 0 if res.optimal and report["within_limits"] else 3
 
 
-FIT_MODULES = ("scipy.signal", "matplotlib.figure", "matplotlib.backends.backend_agg",
-               "capaman_opt.plots.quake", "capaman_opt.plots.peer")  # fmt: skip
-
-
-def _preload(modules: tuple[str, ...]) -> threading.Thread:
-    """A daemon thread importing ``modules``, then drawing ``plots.warm_up`` (errors are left for
-    the real import and the real figures to raise)."""
-
-    def load() -> None:
-        for name in modules:
-            with contextlib.suppress(Exception):
-                importlib.import_module(name)
-        with contextlib.suppress(Exception):
-            warm_up()
-
-    th = threading.Thread(target=load, name="capaman-preload", daemon=True)
-    th.start()
-    return th
-
-
 def _fit_table(d: Path, run: runs.FitRun, why: str, force: bool) -> list[str]:
-    """Write the fit's crank table unless ``why`` (and no ``force``); a stale one is removed. Returns
-    the file written (or none) and says so in the report's ``crank_table``."""
+    """Write the fit's crank table into ``d`` (the result's staging folder) unless ``why`` (and no
+    ``force``). Returns the file written (or none) and says so in the report's ``crank_table``."""
     from capaman_opt.io import export
 
     table = ["crank_table.csv"] if not why or force else []
@@ -419,8 +350,6 @@ def _fit_table(d: Path, run: runs.FitRun, why: str, force: bool) -> list[str]:
         cols = export.trajectory_columns(run.table)
         cols["t_record_s"] = run.table_t_record
         export.write_csv(d / "crank_table.csv", cols, blank_nan=("t_record_s",))
-    else:
-        (d / "crank_table.csv").unlink(missing_ok=True)  # a stale table must not look like this run's
     run.report["crank_table"].update({"written": bool(table), "not_written_because": why or None})
     if why and table:
         run.report["crank_table"]["forced"] = True

@@ -302,6 +302,7 @@ def _document(args: argparse.Namespace, spec: sv.RunSpec, sets: list, rows: list
 def _write(d: Path, rows: list[dict], doc: dict, limits: Limits) -> None:
     from capaman_opt.io import catalogue as cat
     from capaman_opt.io import export
+    from capaman_opt.io.result_dir import result_dir
     from capaman_opt.plots import survey as plots
 
     sz = doc["sizing"]
@@ -311,11 +312,13 @@ def _write(d: Path, rows: list[dict], doc: dict, limits: Limits) -> None:
         "survey_demands.png": lambda: plots.demands(rows, limits, title),
         "survey_motor.png": lambda: plots.share_vs_torque(sz, title),
     }
-    for fname, draw in figs.items():
-        export.save_figure(d / fname, draw)
-    cat.write_survey_csv(d / "survey.csv", rows)
-    doc["files"] = ["survey.csv", "survey.json", *figs, "rows/"]
-    cat.write_survey_json(d / "survey.json", doc)
+    # The final files are one result; rows/ (the resume store, written as each set finished) stays outside it.
+    with result_dir(d) as staged:
+        for fname, draw in figs.items():
+            export.save_figure(staged / fname, draw)
+        cat.write_survey_csv(staged / "survey.csv", rows)
+        doc["files"] = ["survey.csv", "survey.json", *figs, "rows/"]
+        cat.write_survey_json(staged / "survey.json", doc)
 
 
 def _g(v: Any) -> str:

@@ -29,6 +29,7 @@ def run(args: argparse.Namespace) -> int:
     """Parse -> simulate -> write; returns the exit code."""
     # The heavy modules load here, not at import: `capaman-opt --help` must start fast.
     from capaman_opt.io import export, problem_file
+    from capaman_opt.io.result_dir import result_dir
     from capaman_opt.limits import Limits, checked_summary, describe_violation, violations
     from capaman_opt.model import Model
     from capaman_opt.plots import simulate as plots
@@ -61,10 +62,10 @@ def run(args: argparse.Namespace) -> int:
         "versions": export.versions(),
     }
     d = out_dir(args.out, problem.name)
-    # Render the figure before writing anything: a plotting failure then leaves DIR untouched.
-    export.save_figure(d / "fig4.png", lambda: plots.fig4(ev, f"{problem.name}: crank motion", problem.limits))
-    export.write_csv(d / "trajectory.csv", cols)
-    export.write_json(d / "summary.json", summary)
+    with result_dir(d) as staged:  # a failure part way leaves DIR's previous result as it was
+        export.save_figure(staged / "fig4.png", lambda: plots.fig4(ev, f"{problem.name}: crank motion", problem.limits))
+        export.write_csv(staged / "trajectory.csv", cols)
+        export.write_json(staged / "summary.json", summary)
     tau = ev.tau
     print(
         f"{problem.name}: {ev.traj.n} samples over {ev.traj.duration:g} s; peak |tau| = "

@@ -152,6 +152,12 @@ def write_json(path: Path, obj: Any) -> None:
         fh.write(text + "\n")
 
 
+def write_bytes(path: Path, data: bytes) -> None:
+    """Write bytes (a PNG drawn beforehand, say) atomically."""
+    with atomic_open(path, "wb") as fh:
+        fh.write(data)
+
+
 def save_figure(path: Path, draw: Callable[[], Any]) -> None:
     """Render a matplotlib figure made by ``draw()`` to PNG atomically."""
     import matplotlib

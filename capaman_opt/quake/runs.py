@@ -8,7 +8,6 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
@@ -25,11 +24,9 @@ from capaman_opt.quake.mapping import to_platform
 from capaman_opt.quake.processing import Similitude
 from capaman_opt.quake.ramp import RampedCheck, checked
 from capaman_opt.quake.report import check_report, fit_limits_report, parasitic, run_report
-from capaman_opt.quake.search import ScaleSearch, max_length_scale, min_time_scale
+from capaman_opt.quake.search import max_length_scale, min_time_scale
 from capaman_opt.quake.target import PlatformTarget
 from capaman_opt.quake.verdict import evaluation_violations
-
-Aside = Callable[[Callable[[], Any]], Callable[[], Any]]  # run work elsewhere; returns its join
 
 
 @dataclass
@@ -117,49 +114,21 @@ class QuakeJob:
 class CheckRun:
     """A ``quake check``: the report (without files, times, versions), the check and the table's check.
 
-    ``table`` is the check on the export grid when the record is feasible (None when it is not,
-    and in the process that did not check it: see ``run_check``'s ``aside``); ``table_entry``
-    the report's ``crank_table`` entry (``table_report``) wherever it was checked.
+    ``table`` is the check on the export grid when the record is feasible at the job's scales
+    (None when it is not: no table to export).
     """
 
     report: dict
     target: PlatformTarget
     check: QuakeCheck
     table: QuakeCheck | None
-    table_entry: dict | None = None
 
 
-@dataclass
-class _TableOutcome:
-    """What the export grid's check adds to a run: the report's verdict and its table entry (small:
-    what comes back from the process that checked the table)."""
-
-    feasible: bool
-    verdict: list[str]
-    entry: dict | None
-
-    def apply(self, run: CheckRun) -> None:
-        run.report["feasible"], run.report["verdict"], run.table_entry = self.feasible, self.verdict, self.entry
-
-
-def run_check(
-    job: QuakeJob,
-    progress: Progress | None = None,
-    checked: Callable[[CheckRun], None] | None = None,
-    aside: Aside | None = None,
-    tabled: Callable[[CheckRun], None] | None = None,
-) -> CheckRun:
+def run_check(job: QuakeJob, progress: Progress | None = None) -> CheckRun:
     """Check the record at the job's scales, the exported table's grid again, and search the scales.
 
-    ``progress`` hears of the IK over the record (``feasibility.check``) and of every search
-    step (``search._search``). ``checked`` is handed the run once the verdict on the record is
-    known, before the table and the searches: e.g. to draw the figures meanwhile. ``tabled``
-    is handed it once the table is checked too (``run.table``, the verdict at the export rate):
-    e.g. to write the crank table. ``aside`` runs work elsewhere (e.g. a forked process) and
-    returns its join: the two scale searches are independent, so the time-scale one runs aside,
-    without progress, while the length-scale one runs here; the table is then checked (and
-    ``tabled`` called) aside too, after the time-scale search, and only its outcome comes back
-    (``run.table`` stays None here, ``run.table_entry`` is set).
+    ``progress`` hears of the IK over the record and over the export grid (``feasibility.check``)
+    and of every search step (``search._search``). The steps run one after the other, here.
     """
     motion, home, _ = job.prepare()
     # The return ramp (when the record ends in motion) is planned under the same limits.
@@ -167,41 +136,20 @@ def run_check(
     qc, target = rc.check, rc.target
     report = job.report(motion, home, target)
     report.update(check_report(qc))
-    run = CheckRun(report, target, qc, None)
-    if checked is not None:
-        checked(run)
-    same_grid = job.rate_hz is not None and abs(job.rate_hz - job.export_rate_hz) < 1e-9
-
-    def table_step(report_progress: bool) -> _TableOutcome:
+    table = None
+    if qc.feasible:
         # The exported table is solved again on the export grid (exact IK there), and checked again,
         # its ramp planned the same way (from the plan the solve grid chose).
-        if qc.feasible:
-            if same_grid:
-                run.table = qc
-            else:
-                heard = progress if report_progress else None
-                table_progress = None if heard is None else (lambda d: heard({**d, "phase": "table"}))
-                run.table = job.ramped(motion, home, job.export_rate_hz, "check", rc.level, table_progress).check
-            run.table_entry = table_report(run.table, job.export_rate_hz)
-            if not run.table.feasible:
-                report["feasible"] = False
-                report["verdict"] = [f"at the export rate {job.export_rate_hz:g} Hz: {v}" for v in run.table.verdict]
-        if tabled is not None:
-            tabled(run)
-        return _TableOutcome(report["feasible"], report["verdict"], run.table_entry)
-
-    base = IKBase.of(qc)
-    if aside is None or not job.search or not qc.feasible:
-        table_step(True)
-        report.update(_searches(job, motion, home, base, progress, aside, check=qc)[0])
-    else:
-        found, outcome = _searches(job, motion, home, base, progress, aside, check=qc, then=lambda: table_step(False))
-        outcome.apply(run)
-        report.update(found)
-        rows = (run.table_entry or {}).get("rows")
-        if progress is not None and rows and not same_grid:  # checked there, told here once done
-            progress({"phase": "table", "step": "ik", "done": rows, "total": rows})
-    return run
+        if job.rate_hz is not None and abs(job.rate_hz - job.export_rate_hz) < 1e-9:
+            table = qc
+        else:
+            table_progress = None if progress is None else (lambda d: progress({**d, "phase": "table"}))
+            table = job.ramped(motion, home, job.export_rate_hz, "check", rc.level, table_progress).check
+        if not table.feasible:
+            report["feasible"] = False
+            report["verdict"] = [f"at the export rate {job.export_rate_hz:g} Hz: {v}" for v in table.verdict]
+    report.update(_searches(job, motion, home, IKBase.of(qc), progress, check=qc))
+    return CheckRun(report, target, qc, table)
 
 
 def _searches(
@@ -210,16 +158,13 @@ def _searches(
     home: HomeChoice,
     base: IKBase | None = None,
     progress: Progress | None = None,
-    aside: Aside | None = None,
     check: QuakeCheck | None = None,
-    then: Callable[[], Any] | None = None,
-) -> tuple[dict, Any]:
-    """Both scale searches: the report's entries, and what ``then`` returned (or None).
+) -> dict:
+    """Both scale searches: the report's entries.
 
-    ``base``: the check's converged IK (the time-scale steps start from it); ``aside`` (see
-    ``run_check``) runs the time-scale search meanwhile; ``check``: the run's own check: when it
-    passed, each search starts at the run's scales, with this check as its first step. ``then``:
-    more work for the time-scale search's process, after it (with ``aside`` only).
+    ``base``: the check's converged IK (the time-scale steps start from it); ``check``: the run's
+    own check: when it passed, each search starts at the run's scales, with this check as its
+    first step.
     """
     feasible = check is not None and check.feasible
     out: dict = {}
@@ -227,31 +172,21 @@ def _searches(
         for k in ("max_length_scale", "min_time_scale"):
             out[k] = None
             out[f"{k}_reason"] = "not searched (--no-search or [quake] search = false)"
-        return out, None
+        return out
     kw = {"rate_hz": job.rate_hz, "ramp": job.ramp, "tol": job.tol, "ik_cond_max": job.ik_cond_max}
     L = job.similitude.resolved_length_scale()
     T = job.similitude.factors()["time"]
     # the run's own L holds with the job's time rule only (e.g. not under an amplitude scale)
     L0 = L if feasible and (job.time_rule is None or abs(job.time_rule - T) <= 1e-12 * T) else None
-
-    def time_search(report: Progress | None) -> ScaleSearch:
-        return min_time_scale(motion, job.model, job.limits, home, length_scale=L, reuse=base, progress=report,
-                              start=T if feasible else None, start_check=check, **kw)  # fmt: skip
-
-    def time_search_then() -> tuple[ScaleSearch, Any]:
-        return time_search(None), (then() if then is not None else None)
-
-    join = aside(time_search_then) if aside is not None else None
     ml = max_length_scale(motion, job.model, job.limits, home, time_scale=job.time_rule, progress=progress,
                           start=L0, start_check=check, **kw)  # fmt: skip
-    mt, after = join() if join is not None else (time_search(progress), None)
-    if join is not None and progress is not None:
-        progress({"phase": mt.name, "final": True, "value": mt.value, "trials": len(mt.trials)})
+    mt = min_time_scale(motion, job.model, job.limits, home, length_scale=L, reuse=base, progress=progress,
+                        start=T if feasible else None, start_check=check, **kw)  # fmt: skip
     for k, s in (("max_length_scale", ml), ("min_time_scale", mt)):
         out[k] = s.value
         out[f"{k}_reason"] = s.reason
         out[f"{k}_search"] = s.to_dict()
-    return out, after
+    return out
 
 
 def table_report(table: QuakeCheck, rate_hz: float) -> dict:

@@ -246,44 +246,6 @@ def test_solver_min_time_refuses_other_values(tmp_path: Path, capsys) -> None:
     assert "'greedy' is not allowed" in err and str(p) in err
 
 
-def _pid_and_sum(*xs: float) -> tuple[int, float]:
-    import os
-
-    return os.getpid(), sum(xs)
-
-
-def _fails() -> None:
-    raise ValueError("no figure today")
-
-
-@pytest.mark.parametrize("fork", ["1", "0"])
-def test_prefork_runs_its_job_in_the_child_and_says_its_error(monkeypatch, fork: str) -> None:
-    """The figures' process: forked before the solve, it returns the job's value (computed in
-    another process unless CAPAMAN_OPT_FORK=0), turns the job's exception into a CapamanError
-    that names the job, and an unused child exits and is reaped on close."""
-    import os
-
-    from capaman_opt.commands.prefork import Prefork
-    from capaman_opt.errors import CapamanError
-
-    monkeypatch.setenv("CAPAMAN_OPT_FORK", fork)
-    with Prefork(("json",)) as w:
-        w.submit(_pid_and_sum, 1.0, 2.5)
-        pid, total = w.result()
-    assert total == 3.5 and (pid != os.getpid()) == (fork == "1")
-    with Prefork(("json",), "drawing the figures") as w:
-        w.submit(_fails)
-        with pytest.raises(CapamanError, match="drawing the figures failed: ValueError: no figure today"):
-            w.result()
-    w = Prefork(("json",))
-    child = w.pid
-    w.close()
-    assert w.pid is None
-    if child is not None:
-        with pytest.raises(ChildProcessError):
-            os.waitpid(child, os.WNOHANG)  # reaped already
-
-
 def test_solver_screen_false_solves_the_whole_nlp(tmp_path: Path) -> None:
     text = (ROOT / "problems" / "spline_all_limits.toml").read_text()
     recs = {}

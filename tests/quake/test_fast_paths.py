@@ -23,7 +23,6 @@ from capaman_opt import quake as q
 from capaman_opt.cli import main
 from capaman_opt.commands import quake as cq
 from capaman_opt.commands.progress import ProgressLine
-from capaman_opt.errors import CapamanError
 from capaman_opt.io.records import read_record
 from capaman_opt.limits import Limits
 from capaman_opt.model.model import condition_3x3
@@ -216,17 +215,15 @@ def test_the_run_s_own_check_stands_for_the_first_step(model: Model, elcentro, m
         assert reused.value == evaluated.value and reused.infeasible_at == evaluated.infeasible_at
 
 
-def test_the_table_checked_aside_tells_the_run_its_verdict(
-    model: Model, elcentro, monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+def test_a_violation_at_the_export_rate_reaches_the_verdict(
+    model: Model, elcentro, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """With the searches, the export grid's check runs in the time-scale search's process: its verdict
-    (here a planted violation at the export rate) comes back into the report as when it runs here,
-    and the table is handed to ``tabled`` there, once."""
+    """The export grid's check (here with a planted violation at the export rate) makes the run
+    infeasible, its verdict says so, and the table's check is the run's ``table``."""
     import dataclasses
 
     from testdata import RECORDS
 
-    from capaman_opt.commands.prefork import in_child
     from capaman_opt.io import quake_problem
 
     motion, h = elcentro
@@ -245,18 +242,11 @@ def test_the_table_checked_aside_tells_the_run_its_verdict(
         records=[str(RECORDS / "RSN6_IMPVALL.I_I-ELC180.AT2")], axes="x", length_scale="0.25", record_window="0,8",
     ))  # fmt: skip
     assert job.rate_hz is None  # the record's own samples: the table is checked again at the export rate
-
-    def tabled(run: runs.CheckRun) -> None:  # in the process that checked the table
-        with open(tmp_path / "tabled", "a") as fh:
-            fh.write(f"{run.report['feasible']} {run.table is not None}\n")
-
-    here = runs.run_check(job)
-    aside = runs.run_check(job, aside=in_child, tabled=tabled)
-    assert (tmp_path / "tabled").read_text() == "False True\n"
-    assert here.report["feasible"] is False and here.report["verdict"][0].startswith("at the export rate")
-    for k in ("feasible", "verdict", "max_length_scale", "min_time_scale"):
-        assert aside.report[k] == here.report[k]
-    assert aside.table is None and aside.table_entry == here.table_entry and aside.table_entry["limits_ok"] is False
+    run = runs.run_check(job)
+    assert run.check.feasible and run.table is not None and not run.table.feasible
+    assert run.report["feasible"] is False and run.report["verdict"][0].startswith("at the export rate")
+    assert runs.table_report(run.table, job.export_rate_hz)["limits_ok"] is False
+    assert run.report["max_length_scale"] is not None and run.report["min_time_scale"] is not None
 
 
 def test_a_check_chooses_the_home_once(model: Model, monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
@@ -373,44 +363,6 @@ def test_fit_tells_its_stages_and_windows(model: Model) -> None:
     for w in windows:
         fp.window(w)
     assert "window 1/1" in line.stream.getvalue() and "ETA" in line.stream.getvalue()
-
-
-# ---------------------------------------------------------------- the forked writer
-def test_work_aside_returns_its_result_or_its_error(monkeypatch: pytest.MonkeyPatch) -> None:
-    for fork in ("1", "0"):
-        monkeypatch.setenv("CAPAMAN_OPT_FORK", fork)
-        assert cq.in_child(lambda: {"a": b"\x89PNG"})() == {"a": b"\x89PNG"}
-        with pytest.raises(CapamanError, match="drawing the figures failed: ZeroDivisionError") if fork == "1" else (
-            pytest.raises(ZeroDivisionError)
-        ):
-            cq.in_child(lambda: 1 / 0)()
-
-
-def test_two_processes_share_the_jobs_as_they_come_free(monkeypatch: pytest.MonkeyPatch) -> None:
-    # One long job and four short ones: the process that took the long one takes no other, the
-    # other runs the four meanwhile (a fixed half each would give the long job's process two).
-    import os
-    import time
-
-    def job(seconds: float):
-        def run():
-            time.sleep(seconds)
-            return os.getpid()
-
-        return run
-
-    monkeypatch.setenv("CAPAMAN_OPT_FORK", "1")
-    names = ["long", "a", "b", "c", "d"]
-    got = cq.in_two({n: job(0.6 if n == "long" else 0.05) for n in names})
-    assert list(got) == names
-    assert len(set(got.values())) == 2
-    assert all(got[n] != got["long"] for n in "abcd")
-    monkeypatch.setenv("CAPAMAN_OPT_FORK", "0")
-    assert set(cq.in_two({n: job(0.0) for n in names}).values()) == {os.getpid()}
-    monkeypatch.setenv("CAPAMAN_OPT_FORK", "1")
-    # A job's error surfaces, whichever process took it (here as itself, from the child as CapamanError).
-    with pytest.raises((CapamanError, ZeroDivisionError), match="division"):
-        cq.in_two({"slow": job(0.3), "bad": lambda: 1 / 0})
 
 
 def test_bench_quick_runs(capsys: pytest.CaptureFixture) -> None:
