@@ -49,7 +49,8 @@ def default_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def test_default_run_writes_the_three_files(default_run: Path) -> None:
-    assert sorted(p.name for p in default_run.iterdir()) == ["fig4.png", "summary.json", "trajectory.csv"]
+    names = sorted(p.name for p in default_run.iterdir())
+    assert names == [".capaman_result.json", "fig4.png", "summary.json", "trajectory.csv"]  # the manifest, hidden
     assert (default_run / "fig4.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
