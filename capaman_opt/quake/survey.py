@@ -9,8 +9,9 @@ failure is a row with ``status = "failed"`` and the message in ``error``; a set 
 kills two workers becomes ``status = "killed"`` here.
 
 The engine (:func:`run_survey`) is Dask distributed, one code path: ``client.submit``
-per set (``pure=False, retries=1``) and ``as_completed``; rows go to a callback as they
-finish (the io layer writes each one atomically), progress to another. The client is a
+per set (``pure=False, retries=1``) of :func:`encoded_row` (the task's row pickled in the
+task, so that every cluster hands back the same rows) and ``as_completed``; rows go to a
+callback as they finish (the io layer writes each one atomically), progress to another. The client is a
 ``LocalCluster`` of worker processes, an in-process cluster, or a running cluster
 (:func:`dask_client`). This module writes no file and prints nothing.
 """
@@ -20,6 +21,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
+import pickle
 import re
 import time
 from collections import OrderedDict
@@ -301,6 +303,30 @@ def dask_client(workers: int | None = None, scheduler: str | None = None) -> Ite
         quiet.setLevel(level)
 
 
+def encoded_row(task: Callable[[RunSpec, RecordSet], dict], spec: RunSpec, rset: RecordSet) -> bytes:
+    """What a worker runs for one set: ``task(spec, rset)``'s row, pickled (the client decodes it).
+
+    The row is serialised here, in the task, by the same code whether the task runs in a worker
+    process or in the client's (an in-process cluster hands results over without pickling them):
+    a task that raises, or a row that cannot be pickled, becomes the same ``failed`` row on any
+    cluster, instead of an error that depends on where the task ran.
+    """
+    try:
+        row = task(spec, rset)
+    except Exception as e:  # run_set never raises; a replacement task might
+        row = _failed_row(rset, f"task failed: {type(e).__name__}: {e}")
+    try:
+        return pickle.dumps(row, protocol=pickle.HIGHEST_PROTOCOL)
+    except Exception as e:  # e.g. a value that is no plain data (a lock, an open file)
+        return pickle.dumps(_failed_row(rset, f"task failed: its row cannot be serialised: {type(e).__name__}: {e}"))
+
+
+def _failed_row(rset: RecordSet, message: str) -> dict:
+    row = base_row(rset, "failed", message)
+    row.update(elapsed_s=None, worker=None, error_kind="exception")
+    return row
+
+
 def run_survey(
     client: Any,
     spec: RunSpec,
@@ -313,11 +339,13 @@ def run_survey(
 ) -> int:
     """Submit the sets ``todo`` (indices into ``sets``), hand each row to ``on_row(index, row)`` as it finishes.
 
-    One task per set (``pure=False``, ``retries=1``); a set whose task killed two workers
-    gets a ``killed_row``, any other failure to return a row a ``failed`` row. Returns
-    the number of rows computed. ``task`` (default ``survey_task.run_set``) is replaceable
-    for tests (it must be picklable);
-    ``reused_errors`` counts the error rows among the reused ones, for the progress line.
+    One task per set (``pure=False``, ``retries=1``), run through :func:`encoded_row`: a set whose
+    task raised or returned a row that cannot be pickled gets a ``failed`` row, a set whose task
+    killed two workers a ``killed_row``, on any cluster alike. Returns the number of rows
+    computed. ``task`` (default ``survey_task.run_set``) is replaceable for tests (it must be
+    picklable); ``reused_errors`` counts the error rows among the reused ones, for the progress
+    line. An exception raised here (by ``on_row``, ``on_progress``, a KeyboardInterrupt) reaches
+    the caller as it is, the sets not yet finished cancelled.
     """
     from distributed import as_completed
     from distributed.scheduler import KilledWorker
@@ -328,23 +356,27 @@ def run_survey(
     total = len(sets)
     reused = total - len(todo)
     t0 = time.perf_counter()
-    futures = {client.submit(task, spec, sets[i], pure=False, retries=1): i for i in todo}
+    futures = {client.submit(encoded_row, task, spec, sets[i], pure=False, retries=1): i for i in todo}
     done, errors = 0, reused_errors
-    for fut in as_completed(futures):
-        i = futures.pop(fut)
-        try:
-            row = fut.result()
-        except KilledWorker as e:
-            row = killed_row(sets[i], str(e))
-        except Exception as e:  # the task catches its own errors: this is Dask's (e.g. a result that cannot travel)
-            row = base_row(sets[i], "failed", f"task failed: {type(e).__name__}: {e}")
-            row.update(elapsed_s=None, worker=None, error_kind="exception")
-        done += 1
-        errors += row.get("status") != "ok"
-        on_row(i, row)
-        if on_progress is not None:
-            el = time.perf_counter() - t0
-            left = len(todo) - done
-            on_progress(Progress(reused + done, total, reused, errors, el, el / done * left if left else 0.0,
-                                 sets[i].id))  # fmt: skip
+    try:
+        for fut in as_completed(futures):
+            i = futures.pop(fut)
+            try:
+                row = pickle.loads(fut.result())
+            except KilledWorker as e:
+                row = killed_row(sets[i], str(e))
+            except Exception as e:  # Dask's own failure to run the task (encoded_row returns every row)
+                row = _failed_row(sets[i], f"task failed: {type(e).__name__}: {e}")
+            done += 1
+            errors += row.get("status") != "ok"
+            on_row(i, row)
+            if on_progress is not None:
+                el = time.perf_counter() - t0
+                left = len(todo) - done
+                on_progress(Progress(reused + done, total, reused, errors, el, el / done * left if left else 0.0,
+                                     sets[i].id))  # fmt: skip
+    finally:
+        if futures:  # left early: the tasks still queued or running are of no use to anyone
+            with contextlib.suppress(Exception):
+                client.cancel(list(futures))
     return done

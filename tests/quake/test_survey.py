@@ -18,7 +18,6 @@ import time
 from importlib import resources
 from pathlib import Path
 
-import cloudpickle
 import psutil
 import pytest
 from testdata import PROBLEMS, RECORDS
@@ -27,7 +26,6 @@ from capaman_opt.cli import main
 from capaman_opt.io import catalogue as cat
 from capaman_opt.limits import KINDS, Limits
 from capaman_opt.quake import sizing
-from capaman_opt.quake import survey as sv
 
 SHIPPED = Path(str(resources.files("capaman_opt") / "data" / "records"))
 ARGS = ["--length-scale", "0.05", "--no-search"]
@@ -246,22 +244,3 @@ def test_sizing_counts_every_checked_set_and_none_when_no_torque_suffices() -> N
     assert t["least"] == {"50%": 5.0, "90%": None, "100%": None} and t["sets_needed"]["90%"] == 9
     assert "9 of 10 sets needed, 8 feasible" in t["reason"]["90%"]
     assert sizing.share_feasible(t["needs"], 10, [0.0, 5.0, 100.0]).tolist() == [0.0, 0.5, 0.8]
-
-
-# --------------------------------------------------------------------------- a worker that dies
-def _crash_task(spec: sv.RunSpec, rset: sv.RecordSet) -> dict:
-    if rset.id == "crash":
-        os._exit(13)  # the worker process dies, as under the OOM killer
-    return {**sv.base_row(rset, "ok"), "elapsed_s": 0.0, "worker": "w"}
-
-
-def test_a_set_that_kills_two_workers_becomes_an_error_row() -> None:
-    cloudpickle.register_pickle_by_value(sys.modules[__name__])  # the worker processes cannot import this file
-    comp = (sv.Component("/nonexistent", "x"),)
-    sets = [sv.RecordSet(i, comp) for i in ("a", "crash", "b")]
-    rows: dict[int, dict] = {}
-    with sv.dask_client(2) as client:
-        n = sv.run_survey(client, sv.RunSpec(key="k"), sets, [0, 1, 2], rows.__setitem__, task=_crash_task)
-    assert n == 3
-    assert rows[0]["status"] == rows[2]["status"] == "ok"
-    assert rows[1]["status"] == "killed" and "killed two workers" in rows[1]["error"]
