@@ -17,7 +17,7 @@ cache) or the issue's target, and the ratio. The records are the package's own (
   (its processed record removed before each run; the home's rooms from the runs before, as
   on a machine that has checked a record before; and, for the 41 s record, without them
   too) and again (its processed record read from the cache), against the same command on
-  the VM path in one process (``CAPAMAN_OPT_JIT=0 CAPAMAN_OPT_FORK=0``);
+  the VM path (``CAPAMAN_OPT_JIT=0``);
 - **quake fit end to end**: the shipped 10 s window (target 5 s) with the compiled problems in
   the cache against no disk cache (``CAPAMAN_OPT_CACHE=off``: everything compiled first);
   with ``quick`` off, the whole 90 s record (target 2 min).
@@ -92,7 +92,7 @@ print(os.waitstatus_to_exitcode(status), usage.ru_maxrss)
 """
 
 
-VM = {"CAPAMAN_OPT_JIT": "0", "CAPAMAN_OPT_FORK": "0"}
+VM = {"CAPAMAN_OPT_JIT": "0"}
 
 
 def _bench_cache(tmp: Path) -> Path:
@@ -254,7 +254,7 @@ def run_check_e2e(print_line: Callable[[str], None], quick: bool) -> None:
         t_new = _cli(args, env, repeat=1 if quick else 3, forget=fresh)[0]
         t_cold = _cli(args, env, repeat=1 if quick else 2, forget=cold)[0]
         t_vm = _cli(args, {**env, **VM}, forget=fresh)[0] if not quick else math.nan
-        vm = "" if quick else f"; the VM path in one process {t_vm:.2f} s ({t_vm / t_new:.1f}x the first check)"
+        vm = "" if quick else f"; the VM path {t_vm:.2f} s ({t_vm / t_new:.1f}x the first check)"
         print_line(
             f"quake check end to end: El Centro 180, {window.split(',')[1]} s at its own rate (100 Hz), both scale "
             f"searches: {t_new:.2f} s the first check of the record (processed again, the home's rooms from earlier "
@@ -271,8 +271,8 @@ def run_check_e2e(print_line: Callable[[str], None], quick: bool) -> None:
         t_vm, mb_vm, _ = _cli(args, {**env, **VM}, forget=fresh)
         print_line(
             f"quake check end to end: {what}, 90 s at 0.005 s (18001 samples), both scale searches: {t_new:.2f} s, "
-            f"{mb_new:.0f} MB the first check of the record, {t:.2f} s again (targets 5 s, 500 MB); the VM path in "
-            f"one process {t_vm:.1f} s ({t_vm / t_new:.1f}x the first check); exit {code}"
+            f"{mb_new:.0f} MB the first check of the record, {t:.2f} s again (targets 5 s, 500 MB); the VM path "
+            f"{t_vm:.1f} s ({t_vm / t_new:.1f}x the first check); exit {code}"
         )
 
 
