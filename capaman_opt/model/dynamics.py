@@ -138,3 +138,80 @@ def condition_numbers(a_flat: np.ndarray) -> np.ndarray:
         with np.errstate(divide="ignore"):
             out[hard] = s[:, 0] / s[:, -1]
     return out
+
+
+# ---------------------------------------------------------------------- linear in the parameters
+BODY_NAMES = ("m", "mc_x", "mc_y", "mc_z", "I_xx", "I_xy", "I_xz", "I_yy", "I_yz", "I_zz")
+
+
+def inertia_from_vector(v: ca.SX) -> ca.SX:
+    """The symmetric 3x3 matrix of (xx, xy, xz, yy, yz, zz)."""
+    return ca.vertcat(ca.horzcat(v[0], v[1], v[2]), ca.horzcat(v[1], v[3], v[4]), ca.horzcat(v[2], v[4], v[5]))
+
+
+def barycentric_vector(mass: float, com: np.ndarray, inertia_c: np.ndarray) -> np.ndarray:
+    """(10,) body parameters of ``BODY_NAMES`` from mass, mass centre (from H) and inertia about it.
+
+    Parameters
+    ----------
+    mass : kg. com : (3,) m, platform frame. inertia_c : (3, 3) about the mass centre, platform axes.
+
+    Returns
+    -------
+    (m, m c, I_H) with I_H = I_C + m (|c|^2 1 - c c^T) (parallel axes), the inertia about H.
+    """
+    c = np.asarray(com, float)
+    i_h = np.asarray(inertia_c, float) + mass * (c @ c * np.eye(3) - np.outer(c, c))
+    return np.concatenate([[mass], mass * c, i_h[np.triu_indices(3)]])
+
+
+def inverse_dynamics_linear(
+    robot: Robot, alpha: ca.SX, ad: ca.SX, add: ca.SX, body: ca.SX, crank_j: ca.SX, load: Load | None = None
+) -> ca.SX:
+    """Crank torques written linear in the moving body's and the parallelograms' inertial parameters.
+
+    The platform's equations are taken about H (a point of the body) instead of its mass
+    centre, so that they hold the body only through m, the first moment m c and the inertia
+    about H, I_H (all in platform axes): the torque is then linear in them (the form
+    identification needs). The geometry, the rods' masses, G_k and the load are the robot's.
+
+    Parameters
+    ----------
+    alpha, ad, add : (3,) crank angles (rad), rates (rad/s), accelerations (rad/s^2).
+    body : (10,) ``BODY_NAMES``: m (kg), m c (kg m), I_H upper triangle (kg m^2).
+    crank_j : (3,) J_k, parallelogram inertia reduced to the crank (kg m^2).
+    load : optional constant external wrench (force at H, torque about H, base frame).
+
+    Returns
+    -------
+    (3,) crank torques (N m); equal to ``inverse_dynamics``'s ``tau`` for the same body.
+    """
+    kin = motion_kinematics(robot, alpha, ad, add)
+    load = load or Load()
+    g_vec = ca.DM([0.0, 0.0, -robot.gravity_mps2])
+    rot = kin["R"]
+    a_h = kin["pose_ddot"][0:3]
+    w, wd = kin["omega"], kin["omega_dot"]
+    first = rot @ body[1:4]  # m (C - H), base frame
+    i_h = rot @ inertia_from_vector(body[4:10]) @ rot.T
+    lin = body[0] * (a_h - g_vec) + ca.cross(wd, first) + ca.cross(w, ca.cross(w, first)) - ca.DM(load.force_N)
+    ang = i_h @ wd + ca.cross(w, i_h @ w) + ca.cross(first, a_h - g_vec) - ca.DM(load.torque_Nm)
+    basis = []
+    for k in range(3):
+        xk, yk, zk = leg_axes(k)
+        arm = kin["H"][:, k] - kin["pose"][0:3]
+        # A rod's inertia along its guide X_k is pushed by the platform (see inverse_dynamics).
+        push = robot.rod_mass_kg[k] * ca.dot(kin["H_ddot"][:, k], xk) * xk
+        lin += push
+        ang += ca.cross(arm, push)
+        basis += [ca.vertcat(e, ca.cross(arm, e)) for e in (yk, zk)]
+    forces = ca.solve(ca.horzcat(*basis), ca.vertcat(lin, ang))
+    out = []
+    for k in range(3):
+        _, yk, zk = leg_axes(k)
+        in_plane = robot.rod_mass_kg[k] * (kin["H_ddot"][:, k] - g_vec)
+        f_y = forces[2 * k] + ca.dot(in_plane, yk)
+        f_z = forces[2 * k + 1] + ca.dot(in_plane, zk)
+        b, a = robot.crank_length_m[k], alpha[k]
+        out.append(b * (f_z * ca.cos(a) - f_y * ca.sin(a)) + crank_j[k] * add[k] + float(robot.G[k]) * ca.cos(a))
+    return ca.vertcat(*out)

@@ -1,0 +1,501 @@
+"""Identification of the moving mass, its inertia and the cranks' friction from a logged run.
+
+The crank torque is linear in the parameters theta (``PARAM_NAMES``):
+
+    tau = Y(alpha, alpha_dot, alpha_ddot) theta + tau_0(alpha, alpha_dot, alpha_ddot)
+
+- the moving body at H (platform plus payload): m, the first moment m c and the inertia
+  about H, I_H (platform axes; ``dynamics.inverse_dynamics_linear``);
+- J_k, each parallelogram's inertia reduced to its crank (with any reflected rotor inertia);
+- per crank the friction of MODEL.md section 11, c_v alpha_dot + c_c tanh(alpha_dot / omega_eps).
+
+tau_0 holds what is not estimated: the parallelograms' weight G_k cos alpha_k, the rods'
+masses and the external load, all the problem's. The regressor Y is taken by AD of the
+CasADi torque graph (``Regressor``: one Function built once, mapped over the samples).
+
+Rates and accelerations come from a zero-phase Savitzky-Golay smoothing of the logged
+angles (``smooth``: a centred polynomial fit, differentiated; the ends, where the window
+is not centred, are left out of the fit). The estimate is linear least squares on the
+columns the data excite (``identify``), with physical consistency enforced (a constrained
+least squares by IPOPT, taken only when the unconstrained answer breaks it).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+from scipy.linalg import qr
+from scipy.signal import savgol_filter
+
+from capaman_opt.errors import InfeasibleError, InputError
+from capaman_opt.io.playback_problem import _numbers_of
+from capaman_opt.model.dynamics import BODY_NAMES, barycentric_vector, inverse_dynamics_linear
+from capaman_opt.model.params import Load, Payload, Robot, composite_body
+from capaman_opt.playback.drives import DEFAULT_OMEGA_EPS
+
+K = (1, 2, 3)
+J_NAMES = tuple(f"J_{k}" for k in K)
+VISCOUS_NAMES = tuple(f"c_v{k}" for k in K)
+COULOMB_NAMES = tuple(f"c_c{k}" for k in K)
+PARAM_NAMES = BODY_NAMES + J_NAMES + VISCOUS_NAMES + COULOMB_NAMES
+N_PARAMS = len(PARAM_NAMES)
+PARAM_UNITS = ("kg",) + ("kg m",) * 3 + ("kg m^2",) * 6 + ("kg m^2",) * 3 + ("N m s/rad",) * 3 + ("N m",) * 3
+# Torque columns of a log, in the order they are looked for: what acted on the plant at the tick
+# (playback's played.csv), what the drive commanded (played.csv, a drive's log), a plain log's.
+TORQUE_PREFIXES = ("tau_applied", "tau_cmd", "tau")
+RANK_TOL = 1e-6  # a scaled regressor's direction with sigma / sigma_max below this is not identified
+DEFAULT_WINDOW_S = 0.051  # s, Savitzky-Golay window (odd sample count at or below it)
+POLYORDER = 4  # Savitzky-Golay polynomial degree
+UNIFORM_TOL = 1e-3  # relative spread of the sample period a log may have
+
+
+# ---------------------------------------------------------------------- the log
+@dataclass(frozen=True)
+class Log:
+    """A logged run, SI.
+
+    Attributes
+    ----------
+    t : (N,) servo tick times (s), uniform.
+    alpha : (N, 3) measured crank angles (rad).
+    tau : (N, 3) the drives' torque (N m).
+    torque_columns : the column prefix the torque came from (``TORQUE_PREFIXES``).
+    source : the file, for messages.
+    """
+
+    t: np.ndarray
+    alpha: np.ndarray
+    tau: np.ndarray
+    torque_columns: str
+    source: str
+
+    @property
+    def period(self) -> float:
+        """Sample period (s)."""
+        return float((self.t[-1] - self.t[0]) / (len(self.t) - 1))
+
+
+def read_log(path: str | Path) -> Log:
+    """Read a log CSV: ``t_s, alpha{k}_deg`` and a torque triple (``TORQUE_PREFIXES``, e.g. ``tau{k}_Nm``).
+
+    Parameters
+    ----------
+    path : the CSV file; ``played.csv`` of ``capaman-opt playback`` qualifies (its
+        ``tau_applied{k}_Nm``, the torque that acted at each tick, is taken).
+
+    Returns
+    -------
+    Log. Raises InputError naming the file, line and column (missing column, empty or
+    non-numeric field, NaN, time not increasing or not uniformly sampled).
+    """
+    p = Path(path)
+    try:
+        with open(p, newline="", encoding="utf-8") as fh:
+            rows = [(i, r) for i, r in enumerate(csv.reader(fh), 1) if r and not r[0].lstrip().startswith("#")]
+    except FileNotFoundError:
+        raise InputError("no such log file", file=str(p)) from None
+    except (OSError, csv.Error, UnicodeDecodeError) as e:
+        raise InputError(f"cannot read the log ({e})", file=str(p)) from None
+    if len(rows) < 2:
+        raise InputError("expected a header and data rows", file=str(p))
+    hline, header = rows[0]
+    header = [h.strip() for h in header]
+    prefix = next((q for q in TORQUE_PREFIXES if all(f"{q}{k}_Nm" in header for k in K)), "tau")
+    need = ["t_s", *(f"alpha{k}_deg" for k in K), *(f"{prefix}{k}_Nm" for k in K)]
+    missing = [c for c in need if c not in header]
+    if missing:
+        raise InputError(f"missing column(s) {', '.join(missing)}; expected {', '.join(need)}", file=str(p), line=hline)
+    data = _numbers_of(p, rows[1:], header, set(need))
+    col = {h: data[:, j] for j, h in enumerate(header)}
+    body_lines = [line for line, _ in rows[1:]]
+    for c in need:  # every field of the columns used must hold a number
+        bad = np.flatnonzero(~np.isfinite(col[c]))
+        if bad.size:
+            raise InputError(f"column {c} (column {header.index(c) + 1}): no value", file=str(p),
+                             line=body_lines[bad[0]])  # fmt: skip
+    t = col["t_s"]
+    if t.size < 4 * POLYORDER:
+        raise InputError(f"expected at least {4 * POLYORDER} samples, got {t.size}", file=str(p))
+    dt = np.diff(t)
+    bad = np.flatnonzero(dt <= 0)
+    if bad.size:
+        i = int(bad[0])
+        raise InputError(f"column t_s (column {header.index('t_s') + 1}): time must increase ({t[i + 1]:.9g} s "
+                         f"after {t[i]:.9g} s)", file=str(p), line=body_lines[i + 1])  # fmt: skip
+    mean = (t[-1] - t[0]) / (t.size - 1)
+    off = np.flatnonzero(np.abs(dt - mean) > UNIFORM_TOL * mean)
+    if off.size:
+        i = int(off[0])
+        raise InputError(f"column t_s (column {header.index('t_s') + 1}): expected a uniform sample period "
+                         f"({mean:.6g} s), got a step of {dt[i]:.6g} s", file=str(p),
+                         line=body_lines[i + 1])  # fmt: skip
+    alpha = np.radians(np.column_stack([col[f"alpha{k}_deg"] for k in K]))
+    tau = np.column_stack([col[f"{prefix}{k}_Nm"] for k in K])
+    return Log(t, alpha, tau, prefix, str(p))
+
+
+# ---------------------------------------------------------------------- smoothing
+@dataclass(frozen=True)
+class Smoothed:
+    """Angles, rates and accelerations of a log's interior samples (SI), and how they were obtained.
+
+    Attributes
+    ----------
+    keep : (N,) bool, the samples used (the window's half-width left out at each end).
+    alpha, alpha_dot, alpha_ddot : (n, 3) at the kept samples.
+    tau : (n, 3) the logged torque there.
+    method : a JSON-friendly description of the smoothing.
+    """
+
+    keep: np.ndarray
+    alpha: np.ndarray
+    alpha_dot: np.ndarray
+    alpha_ddot: np.ndarray
+    tau: np.ndarray
+    method: dict
+
+
+def smooth(log: Log, window_s: float = DEFAULT_WINDOW_S, polyorder: int = POLYORDER, hold: bool = True) -> Smoothed:
+    """Zero-phase Savitzky-Golay smoothing and differentiation of the logged angles.
+
+    Parameters
+    ----------
+    log : the run.
+    window_s : window length (s); the odd sample count at or below it (at least polyorder + 3).
+    polyorder : degree of the local polynomial.
+    hold : the torque of tick j was held from t_j to t_j+1 (zero-order hold, MODEL.md section 11):
+        the smoothed acceleration at t_j is the mean of those on either side, so the torque
+        matched with it is the mean of the commands held before and after t_j.
+
+    Returns
+    -------
+    Smoothed. The fit is centred (zero phase); the half-window at each end, where it is not,
+    is dropped.
+    """
+    h = log.period
+    n = max(polyorder + 3, int(window_s / h + 1e-9))
+    n = n if n % 2 else n - 1
+    n = max(n, polyorder + 3 + (polyorder + 3 + 1) % 2)
+    if 2 * n > log.t.size:
+        raise InputError(f"the log has {log.t.size} samples, too few for a {n}-sample smoothing window",
+                         file=log.source)  # fmt: skip
+    out = [savgol_filter(log.alpha, n, polyorder, deriv=d, delta=h, axis=0, mode="interp") for d in (0, 1, 2)]
+    tau = log.tau.copy()
+    if hold:
+        tau[1:] = 0.5 * (log.tau[1:] + log.tau[:-1])
+    keep = np.zeros(log.t.size, bool)
+    keep[n // 2 : log.t.size - n // 2] = True
+    method = {"method": "Savitzky-Golay (zero phase), derivatives of the local polynomial",
+              "window_samples": n, "window_s": n * h, "polyorder": polyorder,
+              "samples_dropped_each_end": n // 2,
+              "torque": "mean of the commands held before and after each tick (zero-order hold)" if hold
+              else "as logged"}  # fmt: skip
+    return Smoothed(keep, *(o[keep] for o in out), tau[keep], method)
+
+
+# ---------------------------------------------------------------------- the regressor
+class Regressor:
+    """Y and tau_0 of ``PARAM_NAMES`` for one robot: a CasADi Function built once, mapped over samples.
+
+    Parameters
+    ----------
+    robot : geometry, rod masses and G_k (the body, J_k and friction are the unknowns).
+    load : the constant external wrench of the problem, if any.
+    omega_eps : the friction law's regularisation speed (rad/s).
+    """
+
+    def __init__(self, robot: Robot, load: Load | None = None, omega_eps: float = DEFAULT_OMEGA_EPS) -> None:
+        self.robot, self.load, self.omega_eps = robot, load, omega_eps
+        q, qd, qdd = (ca.SX.sym(n, 3) for n in ("alpha", "alpha_dot", "alpha_ddot"))
+        theta = ca.SX.sym("theta", N_PARAMS)
+        nb = len(BODY_NAMES)
+        tau = inverse_dynamics_linear(robot, q, qd, qdd, theta[:nb], theta[nb : nb + 3], load)
+        tau += theta[nb + 3 : nb + 6] * qd + theta[nb + 6 : nb + 9] * ca.tanh(qd / omega_eps)
+        y = ca.jacobian(tau, theta)
+        tau0 = ca.substitute(tau, theta, ca.DM.zeros(N_PARAMS))  # linear: tau = Y theta + tau_0
+        self.fun = ca.Function("regressor", [q, qd, qdd], [ca.vec(y), tau0], ["alpha", "alpha_dot", "alpha_ddot"],
+                               ["Y", "tau0"])  # fmt: skip
+        self._maps: dict[int, ca.Function] = {}
+
+    def __call__(self, alpha: np.ndarray, alpha_dot: np.ndarray, alpha_ddot: np.ndarray) -> tuple[np.ndarray, ...]:
+        """(N, 3, n_params) regressor rows and (N, 3) tau_0 of N samples (SI)."""
+        n = alpha.shape[0]
+        if n not in self._maps:
+            self._maps[n] = self.fun.map(n)
+        y, tau0 = self._maps[n](alpha.T, alpha_dot.T, alpha_ddot.T)
+        y = np.asarray(y).reshape(3, N_PARAMS, n, order="F").transpose(2, 0, 1)
+        return y, np.asarray(tau0).T
+
+    def stacked(self, alpha: np.ndarray, alpha_dot: np.ndarray, alpha_ddot: np.ndarray) -> tuple[np.ndarray, ...]:
+        """(3N, n_params) W and (3N,) tau_0, sample-major (rows t_0 crank 1..3, t_1 ...)."""
+        y, tau0 = self(alpha, alpha_dot, alpha_ddot)
+        return y.reshape(-1, N_PARAMS), tau0.reshape(-1)
+
+
+def prior_parameters(robot: Robot, payload: Payload | None, viscous: np.ndarray, coulomb: np.ndarray) -> np.ndarray:
+    """theta of the problem's model (its body, J_k, friction): the values kept where the data say nothing."""
+    body = composite_body(robot, payload)
+    return np.concatenate([barycentric_vector(body.mass, body.com, body.inertia), robot.J, viscous, coulomb])
+
+
+def column_scale(w: np.ndarray) -> np.ndarray:
+    """(n_params,) Euclidean norms of W's columns (1 for an all-zero column): W / scale has unit columns."""
+    s = np.linalg.norm(w, axis=0)
+    return np.where(s > 0, s, 1.0)
+
+
+def scaled_condition(w: np.ndarray) -> float:
+    """Condition number sigma_max / sigma_min of W with its columns scaled to unit Euclidean norm."""
+    sv = np.linalg.svd(w / column_scale(w), compute_uv=False)
+    return float(sv[0] / sv[-1]) if sv[-1] > 0 else math.inf
+
+
+# ---------------------------------------------------------------------- physical consistency
+def pseudo_inertia(theta: np.ndarray | ca.SX) -> np.ndarray | ca.SX:
+    """The 4x4 pseudo-inertia [[tr(I_H)/2 1 - I_H, m c], [m c^T, m]] of the body parameters.
+
+    It is positive definite exactly when m > 0 and the inertia about the mass centre is positive
+    definite and satisfies the triangle inequality (Wensing, Kim, Slotine 2017).
+    """
+    sym = isinstance(theta, (ca.SX, ca.MX))
+    lib = ca if sym else np
+    xx, xy, xz, yy, yz, zz = (theta[i] for i in range(4, 10))
+    half = (xx + yy + zz) / 2
+    rows = [[half - xx, -xy, -xz, theta[1]], [-xy, half - yy, -yz, theta[2]], [-xz, -yz, half - zz, theta[3]],
+            [theta[1], theta[2], theta[3], theta[0]]]  # fmt: skip
+    return lib.vertcat(*[lib.horzcat(*r) for r in rows]) if sym else np.array(rows, dtype=float)
+
+
+def consistency_violations(theta: np.ndarray, j_min: np.ndarray, rel: float = 1e-9) -> list[str]:
+    """What in theta no rigid body and no friction can have, in words (empty when consistent)."""
+    out = []
+    if theta[0] <= 0:
+        out.append(f"mass {theta[0]:.6g} kg is not positive")
+    elif np.linalg.eigvalsh(pseudo_inertia(theta))[0] <= rel * theta[0] * 1e-4:
+        out.append("the inertia about the mass centre is not positive definite or breaks the triangle inequality")
+    nb = len(BODY_NAMES)
+    for k in range(3):
+        if theta[nb + k] < j_min[k]:
+            out.append(f"J_{k + 1} = {theta[nb + k]:.6g} kg m^2 is below its links' point-mass part {j_min[k]:.6g}")
+    for k, name in enumerate(VISCOUS_NAMES + COULOMB_NAMES):
+        if theta[nb + 3 + k] < 0:
+            out.append(f"{name} = {theta[nb + 3 + k]:.6g} is negative")
+    return out
+
+
+def link_point_mass_inertia(robot: Robot) -> np.ndarray:
+    """(3,) the part of J_k the links' masses give alone: (m_b + m_d) (b/2)^2 + m_c b^2 (kg m^2)."""
+    b = np.asarray(robot.crank_length_m)
+    return (np.asarray(robot.crank_mass_kg) + np.asarray(robot.follower_mass_kg)) * (b / 2) ** 2 \
+        + np.asarray(robot.coupler_mass_kg) * b**2  # fmt: skip
+
+
+_CONSTRAINED: dict[str, ca.Function] = {}
+
+
+def _constrained_solver() -> ca.Function:
+    """IPOPT on min |W_s x - y|^2 (through H = W_s^T W_s, g = W_s^T y) with the pseudo-inertia's leading
+    minors positive; the data are parameters, so the solver is built once per process."""
+    if "ls" not in _CONSTRAINED:
+        x = ca.SX.sym("x", N_PARAMS)  # scaled parameters theta / scale
+        hm = ca.SX.sym("H", N_PARAMS, N_PARAMS)
+        g = ca.SX.sym("g", N_PARAMS)
+        scale = ca.SX.sym("scale", N_PARAMS)
+        theta = x * scale
+        p4 = pseudo_inertia(theta)
+        # Sylvester: the leading minors of a positive definite matrix are positive (relative to m^k).
+        minors = ca.vertcat(*[ca.det(p4[:i, :i]) for i in range(1, 5)])
+        nlp = {"x": x, "p": ca.vertcat(ca.vec(hm), g, scale), "f": 0.5 * ca.dot(x, hm @ x) - ca.dot(g, x),
+               "g": minors}  # fmt: skip
+        opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-12,
+                "ipopt.max_iter": 500}  # fmt: skip
+        _CONSTRAINED["ls"] = ca.nlpsol("identify_ls", "ipopt", nlp, opts)
+    return _CONSTRAINED["ls"]
+
+
+def constrained_fit(ws: np.ndarray, y: np.ndarray, scale: np.ndarray, lbx: np.ndarray, ubx: np.ndarray,
+                    x0: np.ndarray) -> tuple[np.ndarray, str]:  # fmt: skip
+    """The scaled least-squares estimate under the consistency constraints (IPOPT), and IPOPT's status."""
+    solver = _constrained_solver()
+    h, g = ws.T @ ws, ws.T @ y
+    mass = max(x0[0] * scale[0], 1e-6)
+    eps = 1e-9 * np.array([mass, mass**2 * 1e-2, mass**3 * 1e-4, mass**4 * 1e-6])  # minors kept off zero
+    res = solver(x0=np.clip(x0, lbx, ubx), p=np.concatenate([h.ravel(order="F"), g, scale]), lbx=lbx, ubx=ubx,
+                 lbg=eps, ubg=np.inf)  # fmt: skip
+    return np.asarray(res["x"]).ravel(), str(solver.stats()["return_status"])
+
+
+# ---------------------------------------------------------------------- the estimate
+@dataclass
+class Identification:
+    """The estimate and what the data say about it (SI).
+
+    Attributes
+    ----------
+    theta : (n_params,) the parameters ``PARAM_NAMES`` (the prior where not identified).
+    std : (n_params,) standard deviations (NaN where not identified).
+    identified : (n_params,) bool, the columns estimated from the data.
+    unidentifiable : the combinations the data cannot separate, in words.
+    condition_number : of the regressor, columns scaled to unit norm (all columns excited).
+    condition_number_identified : the same over the identified columns.
+    consistency : "unconstrained" (already consistent) or "constrained (...)", and what was broken.
+    residual_rms_Nm : per crank, RMS of logged minus predicted torque on the fitted samples.
+    samples : rows of the fit (3 per sample).
+    smoothing : the smoothing used.
+    prior : (n_params,) the problem's values.
+    """
+
+    theta: np.ndarray
+    std: np.ndarray
+    identified: np.ndarray
+    unidentifiable: list[str]
+    condition_number: float
+    condition_number_identified: float
+    consistency: dict
+    residual_rms_Nm: np.ndarray
+    samples: int
+    smoothing: dict
+    prior: np.ndarray
+    omega_eps: float
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def rel_std(self) -> np.ndarray:
+        """std / |value| (NaN where not identified or the value is 0)."""
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where(np.abs(self.theta) > 0, self.std / np.abs(self.theta), np.nan)
+
+    @property
+    def mass(self) -> float:
+        """The moving mass at H (kg)."""
+        return float(self.theta[0])
+
+    @property
+    def com(self) -> np.ndarray:
+        """(3,) its mass centre, from H, platform frame (m)."""
+        return self.theta[1:4] / self.theta[0]
+
+    @property
+    def inertia_h(self) -> np.ndarray:
+        """(3, 3) its inertia about H, platform axes (kg m^2)."""
+        v = self.theta[4:10]
+        return np.array([[v[0], v[1], v[2]], [v[1], v[3], v[4]], [v[2], v[4], v[5]]])
+
+    @property
+    def inertia_c(self) -> np.ndarray:
+        """(3, 3) its inertia about its mass centre, platform axes (kg m^2)."""
+        c = self.com
+        return self.inertia_h - self.mass * (c @ c * np.eye(3) - np.outer(c, c))
+
+
+def _combinations(vt: np.ndarray, sv: np.ndarray) -> list[str]:
+    """The right singular directions of the scaled regressor below RANK_TOL, in words."""
+    out = []
+    for s, v in zip(sv, vt, strict=True):
+        if s > RANK_TOL * sv[0]:
+            continue
+        big = np.flatnonzero(np.abs(v) >= 0.1 * np.abs(v).max())
+        terms = " ".join(f"{'+' if v[i] >= 0 else '-'} {abs(v[i]):.3g} {PARAM_NAMES[i]}/s" for i in big)
+        out.append(f"{terms.lstrip('+ ')} (s: column norms; sigma/sigma_max = {s / sv[0]:.2g})")
+    return out
+
+
+def identify(
+    data: Smoothed, reg: Regressor, prior: np.ndarray, robot: Robot
+) -> Identification:
+    """Least-squares estimate of ``PARAM_NAMES`` from a smoothed log.
+
+    Parameters
+    ----------
+    data : the smoothed log.
+    reg : the robot's regressor.
+    prior : (n_params,) the problem's parameters, kept for what the data do not excite.
+    robot : the robot (for the links' point-mass part of J_k, a lower bound).
+
+    Returns
+    -------
+    Identification. Raises InfeasibleError when the data excite nothing identifiable, or not
+    the moving mass, naming the parameters and why.
+    """
+    w, tau0 = reg.stacked(data.alpha, data.alpha_dot, data.alpha_ddot)
+    y = data.tau.reshape(-1) - tau0
+    scale = column_scale(w)
+    zero = np.linalg.norm(w, axis=0) <= 1e-12 * max(np.linalg.norm(w), 1e-300)
+    ws = w / scale
+    sv_all = np.linalg.svd(ws, compute_uv=False)
+    cond_all = float(sv_all[0] / sv_all[-1]) if sv_all[-1] > 0 else math.inf
+    # Which columns to estimate: QR with column pivoting on the excited ones; the trailing pivots
+    # past the numerical rank are kept at the prior.
+    excited = np.flatnonzero(~zero)
+    ident = np.zeros(N_PARAMS, bool)
+    unident = [f"{PARAM_NAMES[i]}: its regressor column is zero (the motion does not excite it)"
+               for i in np.flatnonzero(zero)]  # fmt: skip
+    if excited.size:
+        _, r, piv = qr(ws[:, excited], mode="economic", pivoting=True)
+        d = np.abs(np.diag(r))
+        rank = int(np.sum(d > RANK_TOL * d[0]))
+        ident[excited[piv[:rank]]] = True
+        if rank < excited.size:
+            _, sv, vt = np.linalg.svd(ws[:, excited], full_matrices=False)
+            full_vt = np.zeros((vt.shape[0], N_PARAMS))
+            full_vt[:, excited] = vt
+            unident += [f"{' '.join(PARAM_NAMES[i] for i in excited[piv[rank:]])} kept at the prior; the data "
+                        "cannot separate " + c for c in _combinations(full_vt, sv)]  # fmt: skip
+    if not ident.any() or not ident[0]:
+        why = "; ".join(unident) or "no column is excited"
+        raise InfeasibleError(f"the data excite nothing identifiable{' for the moving mass' if ident.any() else ''}"
+                              f": {why}")  # fmt: skip
+    # Unconstrained least squares on the identified columns, the others at the prior.
+    fixed = ~ident
+    y_free = y - w[:, fixed] @ prior[fixed]
+    x_free, *_ = np.linalg.lstsq(ws[:, ident], y_free, rcond=None)
+    theta = prior.copy()
+    theta[ident] = x_free / scale[ident]
+    j_min = link_point_mass_inertia(robot)
+    broken = consistency_violations(theta, j_min)
+    consistency = {"enforced": "pseudo-inertia positive definite (m > 0, inertia about the mass centre positive "
+                   "definite with the triangle inequality), J_k >= links' point-mass part, friction >= 0",
+                   "broken_by_unconstrained": broken, "solution": "unconstrained"}  # fmt: skip
+    if broken:
+        nb = len(BODY_NAMES)
+        lbx, ubx = np.full(N_PARAMS, -np.inf), np.full(N_PARAMS, np.inf)
+        lbx[nb : nb + 3] = j_min / scale[nb : nb + 3]
+        lbx[nb + 3 :] = 0.0
+        lbx[0] = 0.0
+        lbx[fixed] = ubx[fixed] = prior[fixed] / scale[fixed]
+        x0 = prior / scale
+        x, status = constrained_fit(ws, y, scale, lbx, ubx, x0)
+        theta = x * scale
+        consistency["solution"] = f"constrained least squares (IPOPT: {status})"
+    resid = (y - w @ theta).reshape(-1, 3)
+    dof = max(y.size - int(ident.sum()), 1)
+    sigma2 = float(np.sum(resid**2) / dof)
+    std = np.full(N_PARAMS, np.nan)
+    wi = ws[:, ident]
+    cov = sigma2 * np.linalg.inv(wi.T @ wi)
+    std[ident] = np.sqrt(np.maximum(np.diag(cov), 0.0)) / scale[ident]
+    sv_i = np.linalg.svd(wi, compute_uv=False)
+    return Identification(
+        theta=theta, std=std, identified=ident, unidentifiable=unident, condition_number=cond_all,
+        condition_number_identified=float(sv_i[0] / sv_i[-1]), consistency=consistency,
+        residual_rms_Nm=np.sqrt(np.mean(resid**2, axis=0)), samples=int(data.alpha.shape[0]),
+        smoothing=data.method, prior=prior, omega_eps=reg.omega_eps,
+    )  # fmt: skip
+
+
+def predict(reg: Regressor, data: Smoothed, theta: np.ndarray) -> np.ndarray:
+    """(n, 3) torque of the parameters theta on a smoothed log's samples (N m)."""
+    y, tau0 = reg(data.alpha, data.alpha_dot, data.alpha_ddot)
+    return y @ theta + tau0
+
+
+def torque_rms_error(reg: Regressor, data: Smoothed, theta: np.ndarray) -> dict:
+    """RMS of logged minus predicted torque, per crank and over all, and the logged peak (N m)."""
+    err = data.tau - predict(reg, data, theta)
+    return {"per_crank_Nm": np.sqrt(np.mean(err**2, axis=0)).tolist(), "all_Nm": float(np.sqrt(np.mean(err**2))),
+            "peak_logged_Nm": float(np.max(np.abs(data.tau)))}  # fmt: skip
