@@ -27,6 +27,7 @@ VERBS = {
     "optimise": "optimal timing of a crank motion under limits; writes a crank table",
     "quake": "earthquake records on the table: feasibility check, best feasible fit",
     "playback": "play a crank table through PID drives with feed-forward: tracking error",
+    "identify": "identify moving mass, inertia and friction from a logged run",
     "bench": "print throughput and solve-time figures, measured side by side",
 }
 

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import csv
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import casadi as ca
@@ -405,9 +405,7 @@ def _combinations(vt: np.ndarray, sv: np.ndarray) -> list[str]:
     return out
 
 
-def identify(
-    data: Smoothed, reg: Regressor, prior: np.ndarray, robot: Robot
-) -> Identification:
+def identify(data: Smoothed, reg: Regressor, prior: np.ndarray, robot: Robot) -> Identification:
     """Least-squares estimate of ``PARAM_NAMES`` from a smoothed log.
 
     Parameters
@@ -499,3 +497,92 @@ def torque_rms_error(reg: Regressor, data: Smoothed, theta: np.ndarray) -> dict:
     err = data.tau - predict(reg, data, theta)
     return {"per_crank_Nm": np.sqrt(np.mean(err**2, axis=0)).tolist(), "all_Nm": float(np.sqrt(np.mean(err**2))),
             "peak_logged_Nm": float(np.max(np.abs(data.tau)))}  # fmt: skip
+
+
+# ---------------------------------------------------------------------- as problem-file tables
+def _try_robot(robot: Robot, **kw: object) -> Robot | None:
+    try:
+        return replace(robot, **kw)
+    except InputError:
+        return None
+
+
+def _payload_or_none(mass: float, com: np.ndarray, inertia: np.ndarray) -> Payload | None:
+    try:
+        return Payload(float(mass), tuple(float(x) for x in com), _mat(inertia))
+    except InputError:
+        return None
+
+
+def _mat(a: np.ndarray) -> tuple:
+    a = 0.5 * (np.asarray(a, float) + np.asarray(a, float).T)
+    return tuple(tuple(float(x) for x in row) for row in a)
+
+
+def _shift(m: float, d: np.ndarray) -> np.ndarray:
+    return m * (d @ d * np.eye(3) - np.outer(d, d))
+
+
+def body_split(robot: Robot, mass: float, com: np.ndarray, inertia_c: np.ndarray) -> tuple[Robot, Payload | None, str]:
+    """The identified body written as the robot's platform (mass centre at H) plus a payload.
+
+    Parameters
+    ----------
+    robot : the problem's robot (its platform is the first choice of the platform part).
+    mass, com, inertia_c : the identified body: kg, (3,) m from H, (3, 3) about its mass centre.
+
+    Returns
+    -------
+    (robot, payload, how): the problem's platform and the rest as the payload when that rest
+    is a rigid body; else the whole body as the platform (mass centre at H); else half of the
+    mass as the platform at H and half as a point mass at 2 c (whose sum has mass centre c and
+    inertia I_C when the platform's is I_C - m S(c)). Raises InputError when none is a rigid body.
+    """
+    m0, i0 = robot.platform_mass_kg, np.asarray(robot.platform_inertia_kgm2, float)
+    mp = mass - m0
+    if mp > 1e-9 * mass:
+        cp = mass * com / mp
+        # I_C = I0 + S_m0(-c) + I_p + S_mp(cp - c), all about the composite mass centre c
+        ip = inertia_c - i0 - _shift(m0, -com) - _shift(mp, cp - com)
+        pl = _payload_or_none(mp, cp, ip)
+        if pl is not None:
+            return robot, pl, "the problem's platform plus the identified rest as [payload]"
+    if float(np.linalg.norm(com)) <= 1e-6:
+        r = _try_robot(robot, platform_mass_kg=float(mass), platform_inertia_kgm2=_mat(inertia_c))
+        if r is not None:
+            return r, None, "the whole body as the platform (its mass centre is at H)"
+    r = _try_robot(robot, platform_mass_kg=float(mass / 2), platform_inertia_kgm2=_mat(inertia_c - _shift(mass, com)))
+    if r is not None:
+        return r, Payload(float(mass / 2), tuple(float(2 * x) for x in com)), \
+            "half the mass as the platform at H, half as a point mass at 2 c"  # fmt: skip
+    raise InputError("the identified body cannot be written as a platform at H plus a payload")
+
+
+def link_inertias(robot: Robot, crank_j: np.ndarray) -> Robot:
+    """The robot with crank and follower centroidal inertias (equal shares) giving J_k = ``crank_j``.
+
+    The links' masses stay (they set G_k, which is not estimated); the shares are clipped at 0.
+    """
+    rest = np.maximum((np.asarray(crank_j) - link_point_mass_inertia(robot)) / 2, 0.0)
+    v = tuple(float(x) for x in rest)
+    return replace(robot, crank_inertia_kgm2=v, follower_inertia_kgm2=v)
+
+
+def identified_tables(ident: Identification, robot: Robot) -> tuple[dict, str]:
+    """The ``[robot]``, ``[payload]`` and ``[playback.friction]`` tables of an identification, and the split used.
+
+    Returns
+    -------
+    ({"robot": {...}, "payload": {...} or absent, "playback": {"friction": {...}}}, words), values
+    keyed and in units as problem files read them.
+    """
+    nb = len(BODY_NAMES)
+    r, pl, how = body_split(robot, ident.mass, ident.com, ident.inertia_c)
+    r = link_inertias(r, ident.theta[nb : nb + 3])
+    tables: dict = {"robot": r.to_dict()}
+    if pl is not None:
+        tables["payload"] = pl.to_dict()
+    tables["playback"] = {"friction": {"viscous_Nms": ident.theta[nb + 3 : nb + 6].tolist(),
+                                       "coulomb_Nm": ident.theta[nb + 6 : nb + 9].tolist(),
+                                       "omega_eps_radps": ident.omega_eps}}  # fmt: skip
+    return tables, how
