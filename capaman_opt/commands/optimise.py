@@ -29,7 +29,7 @@ from typing import Any
 from capaman_opt import timing
 from capaman_opt.commands.progress import ProgressLine  # noqa: F401 (re-exported: scripts use it)
 from capaman_opt.errors import InfeasibleError, SolverError
-from capaman_opt.io import export, problem_file
+from capaman_opt.io import excitation_problem, export, problem_file
 from capaman_opt.io.timing_problem import from_problem
 from capaman_opt.plots import png_bytes, warm_up
 from capaman_opt.timing import OBJECTIVE_UNITS as UNITS
@@ -114,6 +114,8 @@ def render_figures(res: timing.TimingResult, limits: Any, label: str) -> dict[st
 def run(args: argparse.Namespace) -> int:
     """Parse -> solve -> print -> write; returns the exit code (raises for exit 3)."""
     problem = problem_file.load(Path(args.problem))
+    if excitation_problem.is_excitation(problem):
+        return run_excitation(args, problem)
     tp, tr = from_problem(problem)
     # matplotlib loads in a child while this process solves; the child then draws the figures
     with Prefork(FIGURE_MODULES, then=warm_up) as figures:
@@ -168,3 +170,40 @@ def _solve_and_write(args: argparse.Namespace, problem: problem_file.Problem, tp
         print("  no crank table written (use --force to write it anyway)")
     err = InfeasibleError if res.status is timing.Status.INFEASIBLE else SolverError
     raise err(res.message)
+
+
+def run_excitation(args: argparse.Namespace, problem: problem_file.Problem) -> int:
+    """``[objective] kind = "excitation"``: the Fourier motion best conditioned for identification -> crank table."""
+    from capaman_opt.limits import Limits
+    from capaman_opt.model.model import Model
+    from capaman_opt.playback.excitation import optimise_excitation
+
+    spec = excitation_problem.read_spec(problem)
+    limits = problem.limits or Limits().with_structural_defaults()
+    model = Model(problem.robot, problem.payload, problem.load)
+    rate = problem.export.rate_hz
+    res = optimise_excitation(model, limits, spec, rate)
+    name = problem.name
+    print(f"{name}: limits on the dense resampling ({res.evaluation.traj.n} samples):")
+    print("\n".join(limit_table(res.checks)))
+    d = out_dir(args.out, name)
+    cols = export.trajectory_columns(res.evaluation)
+    export.write_csv(d / "crank_table.csv", cols)
+    rec = {
+        "objective": {"kind": "excitation", "value": res.condition_number, "unit": "",
+                      "meaning": "condition number of the identification regressor on the table's samples, "
+                      "columns scaled to unit Euclidean norm (capaman-opt identify's)",
+                      "nlp": "max log det of the column-scaled information matrix (IPOPT)"},
+        "motion": res.motion.to_dict() | {"law": "finite Fourier series per crank (Swevers et al. 1997), "
+                                          "starts and ends at rest", "periods": spec.periods},
+        "optimal": True, "duration_s": res.evaluation.traj.duration,
+        "limits": [c.to_dict() for c in res.checks], "within_limits": res.ok,
+        "starts": res.starts, "stats": res.stats, "settings": spec.__dict__,
+        "crank_table": {"file": "crank_table.csv", "rate_hz": rate, "rows": res.evaluation.traj.n},
+        "problem": problem.to_dict(), "versions": export.versions(),
+    }  # fmt: skip
+    export.write_json(d / "crank_table.json", rec)
+    print(f"{name}: excitation: condition number {res.condition_number:.4g} (columns scaled); duration "
+          f"{res.evaluation.traj.duration:.6g} s; {spec.starts} starts in {res.stats['solve_s']:.3g} s")
+    print(f"  wrote {d / 'crank_table.csv'}, crank_table.json")
+    return 0

@@ -29,7 +29,7 @@ from capaman_opt.motion import Cubic, MotionLaw, Quintic, Sine, Table
 DEG = math.pi / 180.0
 TOP_LEVEL = (
     "name", "description", "robot", "payload", "load", "motion", "limits", "export",
-    "path", "objective", "timing", "solver", "quake", "processing", "playback", "drive", "survey",
+    "path", "objective", "timing", "solver", "quake", "processing", "playback", "drive", "survey", "excitation",
 )  # fmt: skip
 _REQUIRED = object()
 
