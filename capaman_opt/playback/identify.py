@@ -272,11 +272,15 @@ def pseudo_inertia(theta: np.ndarray | ca.SX) -> np.ndarray | ca.SX:
 
 
 def consistency_violations(theta: np.ndarray, j_min: np.ndarray, rel: float = 1e-9) -> list[str]:
-    """What in theta no rigid body and no friction can have, in words (empty when consistent)."""
+    """What in theta no rigid body and no friction can have, in words (empty when consistent).
+
+    The pseudo-inertia may be singular (a thin plate, as the preset's platform, is a rigid body): its
+    smallest eigenvalue must be >= -rel times its largest.
+    """
     out = []
     if theta[0] <= 0:
         out.append(f"mass {theta[0]:.6g} kg is not positive")
-    elif np.linalg.eigvalsh(pseudo_inertia(theta))[0] <= rel * theta[0] * 1e-4:
+    elif (lam := np.linalg.eigvalsh(pseudo_inertia(theta)))[0] < -rel * lam[-1]:  # the boundary (a plate) is a body
         out.append("the inertia about the mass centre is not positive definite or breaks the triangle inequality")
     nb = len(BODY_NAMES)
     for k in range(3):
@@ -296,38 +300,66 @@ def link_point_mass_inertia(robot: Robot) -> np.ndarray:
 
 
 _CONSTRAINED: dict[str, ca.Function] = {}
+_TRIL = np.tril_indices(4)
+
+
+def _body_of_pseudo(p4: ca.SX) -> ca.SX:
+    """The body parameters (``BODY_NAMES``) of a pseudo-inertia: m, m c, I_H = tr(Sigma) 1 - Sigma."""
+    sig = p4[:3, :3]
+    i_h = ca.trace(sig) * ca.SX.eye(3) - sig
+    return ca.vertcat(p4[3, 3], p4[0:3, 3], i_h[0, 0], i_h[0, 1], i_h[0, 2], i_h[1, 1], i_h[1, 2], i_h[2, 2])
 
 
 def _constrained_solver() -> ca.Function:
-    """IPOPT on min |W_s x - y|^2 (through H = W_s^T W_s, g = W_s^T y) with the pseudo-inertia's leading
-    minors positive; the data are parameters, so the solver is built once per process."""
+    """IPOPT on min |W_s x - y|^2 (through H = W_s^T W_s, g = W_s^T y) with the body written as a pseudo-inertia
+    L L^T (L lower triangular: positive semi-definite by construction); the data are parameters, so the solver
+    is built once per process. Body entries kept at the prior are equality constraints."""
     if "ls" not in _CONSTRAINED:
-        x = ca.SX.sym("x", N_PARAMS)  # scaled parameters theta / scale
+        nb = len(BODY_NAMES)
+        lv = ca.SX.sym("L", len(_TRIL[0]))
+        rest = ca.SX.sym("rest", N_PARAMS - nb)  # J_k and friction, scaled
         hm = ca.SX.sym("H", N_PARAMS, N_PARAMS)
         g = ca.SX.sym("g", N_PARAMS)
         scale = ca.SX.sym("scale", N_PARAMS)
-        theta = x * scale
-        p4 = pseudo_inertia(theta)
-        # Sylvester: the leading minors of a positive definite matrix are positive (relative to m^k).
-        minors = ca.vertcat(*[ca.det(p4[:i, :i]) for i in range(1, 5)])
-        nlp = {"x": x, "p": ca.vertcat(ca.vec(hm), g, scale), "f": 0.5 * ca.dot(x, hm @ x) - ca.dot(g, x),
-               "g": minors}  # fmt: skip
+        low = ca.SX.zeros(4, 4)
+        for n, (i, j) in enumerate(zip(*_TRIL, strict=True)):
+            low[i, j] = lv[n]
+        body = _body_of_pseudo(low @ low.T)
+        x = ca.vertcat(body / scale[:nb], rest)
+        nlp = {"x": ca.vertcat(lv, rest), "p": ca.vertcat(ca.vec(hm), g, scale),
+               "f": 0.5 * ca.dot(x, hm @ x) - ca.dot(g, x), "g": body / scale[:nb]}  # fmt: skip
         opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-12,
-                "ipopt.max_iter": 500}  # fmt: skip
+                "ipopt.max_iter": 3000}  # fmt: skip
         _CONSTRAINED["ls"] = ca.nlpsol("identify_ls", "ipopt", nlp, opts)
     return _CONSTRAINED["ls"]
 
 
 def constrained_fit(ws: np.ndarray, y: np.ndarray, scale: np.ndarray, lbx: np.ndarray, ubx: np.ndarray,
                     x0: np.ndarray) -> tuple[np.ndarray, str]:  # fmt: skip
-    """The scaled least-squares estimate under the consistency constraints (IPOPT), and IPOPT's status."""
+    """The scaled least-squares estimate under the consistency constraints (IPOPT), and IPOPT's status.
+
+    ``lbx``/``ubx`` bound the scaled J_k and friction (and fix what is kept at the prior, body entries too);
+    x0 is the scaled prior, the start.
+    """
     solver = _constrained_solver()
-    h, g = ws.T @ ws, ws.T @ y
-    mass = max(x0[0] * scale[0], 1e-6)
-    eps = 1e-9 * np.array([mass, mass**2 * 1e-2, mass**3 * 1e-4, mass**4 * 1e-6])  # minors kept off zero
-    res = solver(x0=np.clip(x0, lbx, ubx), p=np.concatenate([h.ravel(order="F"), g, scale]), lbx=lbx, ubx=ubx,
-                 lbg=eps, ubg=np.inf)  # fmt: skip
-    return np.asarray(res["x"]).ravel(), str(solver.stats()["return_status"])
+    nb = len(BODY_NAMES)
+    prior = x0 * scale
+    p4 = pseudo_inertia(prior)
+    # start strictly inside (a plate's pseudo-inertia, the preset's, is singular)
+    p4 = p4 + 1e-3 * np.diag([np.trace(p4[:3, :3]) / 3] * 3 + [p4[3, 3]])
+    l0 = np.linalg.cholesky(p4)[_TRIL]
+    fixed = lbx[:nb] == ubx[:nb]
+    lbg = np.where(fixed, lbx[:nb], -np.inf)
+    ubg = np.where(fixed, ubx[:nb], np.inf)
+    res = solver(x0=np.concatenate([l0, np.clip(x0[nb:], lbx[nb:], ubx[nb:])]),
+                 p=np.concatenate([(ws.T @ ws).ravel(order="F"),
+                                   ws.T @ y, scale]),
+                 lbx=np.concatenate([np.full(l0.size, -np.inf), lbx[nb:]]),
+                 ubx=np.concatenate([np.full(l0.size, np.inf), ubx[nb:]]), lbg=lbg, ubg=ubg)  # fmt: skip
+    body = np.asarray(res["g"]).ravel()
+    # IPOPT may end a hair outside a bound (its bound relaxation): the bounds are the answer's, exactly
+    rest = np.clip(np.asarray(res["x"]).ravel()[l0.size :], lbx[nb:], ubx[nb:])
+    return np.concatenate([body, rest]), str(solver.stats()["return_status"])
 
 
 # ---------------------------------------------------------------------- the estimate
@@ -456,8 +488,8 @@ def identify(data: Smoothed, reg: Regressor, prior: np.ndarray, robot: Robot) ->
     theta[ident] = x_free / scale[ident]
     j_min = link_point_mass_inertia(robot)
     broken = consistency_violations(theta, j_min)
-    consistency = {"enforced": "pseudo-inertia positive definite (m > 0, inertia about the mass centre positive "
-                   "definite with the triangle inequality), J_k >= links' point-mass part, friction >= 0",
+    consistency = {"enforced": "pseudo-inertia positive semi-definite, as L L^T (m >= 0, inertia about the mass centre "
+                   "positive semi-definite with the triangle inequality), J_k >= links' point-mass part, friction >= 0",
                    "broken_by_unconstrained": broken, "solution": "unconstrained"}  # fmt: skip
     if broken:
         nb = len(BODY_NAMES)
