@@ -18,10 +18,9 @@ from pathlib import Path
 import numpy as np
 
 from capaman_opt.io import export, playback_problem, problem_file
+from capaman_opt.io.result_dir import result_dir
 from capaman_opt.model.params import Robot
 from capaman_opt.playback import identify as idf
-
-from capaman_opt.io.result_dir import result_dir
 
 from . import out_dir
 
