@@ -47,6 +47,23 @@ def _no_nan(obj: object, where: str) -> None:
             _no_nan(v, f"{where}[{i}]")
 
 
+_MADE: dict[str, Path] = {}  # crank tables the optimise problems above wrote, by problem name
+
+
+def _made_table(doc: dict, path: Path, tmp_path: Path) -> list[str]:
+    """A playback problem's table when another shipped problem makes it (results/<name>/, git-ignored):
+    the table that problem's own run here wrote (made now if it has not run), given on the command line."""
+    table = (path.parent / doc["playback"].get("table", "")).resolve()
+    if not doc["playback"].get("table") or table.is_file():
+        return []
+    maker = table.parent.name
+    if maker not in _MADE:
+        src = next(f for f in FILES if tomllib.loads(f.read_text()).get("name", f.stem) == maker)
+        assert main(["optimise", str(src), "--out", str(tmp_path / maker)]) == 0
+        _MADE[maker] = tmp_path / maker / "crank_table.csv"
+    return [str(_MADE[maker])]
+
+
 def test_problems_are_found() -> None:
     # The shipped problems: the paper's example, the timing problems and the quake problems.
     names = {f.stem for f in FILES}
@@ -59,7 +76,11 @@ def test_problem_runs_through_its_verb(path: Path, tmp_path: Path, capsys: pytes
     verb = _verb(doc)
     out = tmp_path / "out"
     args = [*verb, str(path)] if verb[0] in ("simulate", "optimise") else [*verb, "--problem", str(path)]
+    if verb == ["playback"]:
+        args += _made_table(doc, path, tmp_path)
     code = main([*args, "--out", str(out)])
+    if code == 0 and verb == ["optimise"]:
+        _MADE[doc.get("name", path.stem)] = out / "crank_table.csv"
     err = capsys.readouterr().err
     assert code in (0, 3), f"{' '.join(verb)} {path.name} exited {code}: {err}"
     if verb == ["simulate"]:
