@@ -111,7 +111,7 @@ def _bench_cache(tmp: Path) -> Path:
 def _record_target(model: Model, seconds: float):  # -> (motion, home, target)
     from capaman_opt import quake
     from capaman_opt.io.records import read_record
-    from capaman_opt.quake.processing import Similitude
+    from capaman_opt.quake.similitude import Similitude
 
     rec = read_record(_record_path())[0]
     motion = quake.prepare([rec], ["x"], window_s=(0.0, seconds))
@@ -187,7 +187,7 @@ def run_search_step(print_line: Callable[[str], None], seconds: float) -> None:
     """A min_time_scale step with the record's IK reused against the same steps solving it again."""
     from capaman_opt import quake
     from capaman_opt.quake.feasibility import IKBase, check
-    from capaman_opt.quake.processing import Similitude
+    from capaman_opt.quake.similitude import Similitude
 
     model = Model()
     limits = quake.DEFAULT_LIMITS
@@ -223,8 +223,8 @@ def _long_record(folder: Path, seconds: float = 90.0, rate_hz: float = 200.0) ->
     ships with the package): fine for a check, but the join is no ground motion and a fit
     window across it does not converge.
     """
+    from capaman_opt.ground_motion.processing import resample
     from capaman_opt.io.records import read_record
-    from capaman_opt.quake.processing import resample
 
     if FORTUNA.is_file():
         recs, what = [read_record(FORTUNA)[0]], "Fortuna 2022 180 deg"

@@ -1,7 +1,7 @@
 """Survey benchmark for ``capaman-opt bench``: records per minute on Dask with 1 and 2 worker processes.
 
 The same record sets are surveyed twice side by side, on a fresh ``LocalCluster`` of one
-and of two worker processes (``quake.survey.dask_client`` / ``run_survey``: the survey's own
+and of two worker processes (``survey.engine.dask_client`` / ``run_survey``: the survey's own
 code path, no rows written). Each set is one real record on its default axis, checked at
 length scale 0.1 with the max_length_scale / min_time_scale searches (``quick``: the
 three shipped records without the searches). The records: the three El Centro 1940
@@ -19,23 +19,24 @@ from pathlib import Path
 
 from capaman_opt import __version__
 from capaman_opt.io import catalogue as cat
-from capaman_opt.quake import survey as sv
+from capaman_opt.survey import engine as sv
+from capaman_opt.survey.sets import RecordSet, RunSpec, group_sets
 
 LENGTH_SCALE = "0.1"
 _REPO_RECORDS = ("A-ELC180.AT2", "ROC-NS.AT2", "RSN57_SFERN_ORR021.AT2", "elCentro.AT2", "Oak_2_50_5_FN.AT2")
 
 
-def record_sets(quick: bool) -> list[sv.RecordSet]:
+def record_sets(quick: bool) -> list[RecordSet]:
     """One set per record: the shipped El Centro components, plus the repository's test records when present."""
     shipped = Path(str(resources.files("capaman_opt") / "data" / "records"))
     files = sorted(shipped.glob("*.AT2"))
     repo = Path(__file__).resolve().parents[2] / "tests" / "data" / "records"
     if not quick and repo.is_dir():
         files += [repo / n for n in _REPO_RECORDS if (repo / n).is_file()]
-    return sv.group_sets(cat.file_infos([(str(f), f.name) for f in files]), by="file")
+    return group_sets(cat.file_infos([(str(f), f.name) for f in files]), by="file")
 
 
-def survey_rate(sets: list[sv.RecordSet], spec: sv.RunSpec, workers: int) -> tuple[float, float, int]:
+def survey_rate(sets: list[RecordSet], spec: RunSpec, workers: int) -> tuple[float, float, int]:
     """(wall time with the cluster's start, wall time from the first submission, error rows) of one survey."""
     t0 = time.perf_counter()
     errors = 0
@@ -56,7 +57,7 @@ def run(print_line: Callable[[str], None] = print, quick: bool = False) -> None:
     sets = record_sets(quick)
     opts = {"length_scale": LENGTH_SCALE, "no_search": quick}
     # a fresh key per run: every worker process builds its set-up once, as in a real survey
-    spec = sv.RunSpec(key=cat.run_key({**opts, "bench": time.time()}, __version__), cli=tuple(opts.items()))
+    spec = RunSpec(key=cat.run_key({**opts, "bench": time.time()}, __version__), cli=tuple(opts.items()))
     what = f"{len(sets)} records, L = {LENGTH_SCALE}, {'no search' if quick else 'with the scale searches'}"
     base = None
     for w in (1, 2):

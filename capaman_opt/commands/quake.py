@@ -185,7 +185,7 @@ def _checked(checks: list) -> str:
 
 
 def _print_check(name: str, r: dict, d: Path, checked: str | None = None) -> None:
-    from capaman_opt.quake.losses import processing_lines
+    from capaman_opt.ground_motion.losses import processing_lines
 
     sim = r["similitude"]
     axes = ", ".join(f"{a} <- {c}" for a, c in r["axes"].items())
@@ -281,12 +281,12 @@ def run_fit(args: argparse.Namespace) -> int:
     The crank table (unless the fit may not be played and no ``--force``), the figures and
     report.json are written as one result (``result_dir``).
     """
+    from capaman_opt.ground_motion.losses import processing_lines
     from capaman_opt.io import export
     from capaman_opt.io.result_dir import result_dir
     from capaman_opt.quake import fit as quake_fit
     from capaman_opt.quake import runs
     from capaman_opt.quake.fit.kernel import allow_background_compile
-    from capaman_opt.quake.losses import processing_lines
 
     allow_background_compile()  # the next fit on this machine finds the faster Hessian kernel
     job = _job(args)

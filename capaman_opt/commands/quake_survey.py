@@ -37,7 +37,8 @@ if TYPE_CHECKING:  # the survey's libraries (Dask, the catalogue, the record pro
     from capaman_opt.io import catalogue as cat
     from capaman_opt.io.survey_problem import SurveyProblem
     from capaman_opt.limits import Limits
-    from capaman_opt.quake import survey as sv
+    from capaman_opt.survey import engine as sv
+    from capaman_opt.survey.sets import RecordSet, RunSpec
 
 FIGURES = ("survey_scale.png", "survey_demands.png", "survey_motor.png")
 
@@ -62,13 +63,13 @@ def add_parser(qs: argparse._SubParsersAction) -> None:
 
 
 # --------------------------------------------------------------------------- inputs
-def _sets(args: argparse.Namespace, prob: SurveyProblem | None) -> list[sv.RecordSet]:
+def _sets(args: argparse.Namespace, prob: SurveyProblem | None) -> list[RecordSet]:
     """The record sets: RECORDS or --catalogue, else the problem's [survey] catalogue / records, [quake] records."""
     from capaman_opt.io import catalogue as cat
-    from capaman_opt.quake import survey as sv
+    from capaman_opt.survey.sets import FileInfo, group_sets
 
     group = args.group or (prob.group if prob else None) or "station"
-    sets: list[sv.RecordSet] = []
+    sets: list[RecordSet] = []
     if args.catalogue:
         sets += cat.read_catalogue(args.catalogue)
     paths: list[tuple[str, str]] = cat.expand(args.records) if args.records else []
@@ -79,8 +80,8 @@ def _sets(args: argparse.Namespace, prob: SurveyProblem | None) -> list[sv.Recor
             paths = cat.expand(prob.records or prob.quake_records)
     if paths:
         # grouping by station reads each file's header on the client; one set per file needs no reading
-        infos = cat.file_infos(paths, args.units) if group == "station" else [sv.FileInfo(f, s) for f, s in paths]
-        sets += sv.group_sets(infos, group)
+        infos = cat.file_infos(paths, args.units) if group == "station" else [FileInfo(f, s) for f, s in paths]
+        sets += group_sets(infos, group)
     if not sets:
         where = " ".join(args.records) if args.records else "the problem's [survey] / [quake] records"
         raise InputError(
@@ -94,11 +95,11 @@ def _sets(args: argparse.Namespace, prob: SurveyProblem | None) -> list[sv.Recor
     return sets
 
 
-def _spec(args: argparse.Namespace, prob: SurveyProblem | None) -> sv.RunSpec:
+def _spec(args: argparse.Namespace, prob: SurveyProblem | None) -> RunSpec:
     from capaman_opt import __version__
     from capaman_opt.io import catalogue as cat
     from capaman_opt.quake import ground
-    from capaman_opt.quake import survey as sv
+    from capaman_opt.survey.sets import RunSpec
 
     opts = option_values(args)
     if opts["axes"]:
@@ -106,11 +107,11 @@ def _spec(args: argparse.Namespace, prob: SurveyProblem | None) -> sv.RunSpec:
         ground.parse_axes(items, len(items))  # a malformed --axes is everyone's error, not a row's
     fields = {**opts, "problem_text": prob.text if prob else None}
     key = cat.run_key(fields, __version__)
-    return sv.RunSpec(key=key, problem_text=prob.text if prob else None,
+    return RunSpec(key=key, problem_text=prob.text if prob else None,
                       problem_file=str(prob.path) if prob else None, cli=tuple(opts.items()))  # fmt: skip
 
 
-def _problem(spec: sv.RunSpec) -> tuple[Limits, dict | None, str | None]:
+def _problem(spec: RunSpec) -> tuple[Limits, dict | None, str | None]:
     """The limits the survey checks, the problem as parsed, its name (the file's, without [survey])."""
     from capaman_opt.io import problem_file
     from capaman_opt.quake.defaults import DEFAULT_LIMITS
@@ -121,9 +122,9 @@ def _problem(spec: sv.RunSpec) -> tuple[Limits, dict | None, str | None]:
     return (p.limits if p.limits is not None else DEFAULT_LIMITS), p.to_dict(), p.name
 
 
-def _validate(spec: sv.RunSpec, sets: list[sv.RecordSet]) -> None:
+def _validate(spec: RunSpec, sets: list[RecordSet]) -> None:
     """Read the first readable set as a task would: a bad option or problem table stops here (exit 2)."""
-    from capaman_opt.quake import survey_task
+    from capaman_opt.survey import task as survey_task
 
     for s in sets:
         try:
@@ -181,10 +182,10 @@ def _engine(client: Any, args: argparse.Namespace) -> dict:
     return {"kind": kind, "address": args.scheduler or str(getattr(client.scheduler, "address", "")), "workers": n}
 
 
-def _compute(args: argparse.Namespace, spec: sv.RunSpec, sets: list, todo: list[int], keys: list[str],
+def _compute(args: argparse.Namespace, spec: RunSpec, sets: list, todo: list[int], keys: list[str],
              rows: list, store: cat.RowStore, reused_errors: int) -> tuple[dict, float]:  # fmt: skip
     """Run the missing sets on Dask; each row is stored as it arrives. Returns the engine and the wall time."""
-    from capaman_opt.quake import survey as sv
+    from capaman_opt.survey import engine as sv
 
     t0 = time.perf_counter()
 
@@ -243,12 +244,12 @@ def run(args: argparse.Namespace) -> int:
     return 0 if doc["totals"]["checked"] else 3
 
 
-def _document(args: argparse.Namespace, spec: sv.RunSpec, sets: list, rows: list[dict], keys: list[str],
+def _document(args: argparse.Namespace, spec: RunSpec, sets: list, rows: list[dict], keys: list[str],
               reused: list[bool], limits: Limits, problem: dict | None, engine: dict, wall: float,
               computed: int) -> dict:  # fmt: skip
     from capaman_opt.io import export
-    from capaman_opt.quake import sizing
-    from capaman_opt.quake import survey as sv
+    from capaman_opt.survey import sizing
+    from capaman_opt.survey.sets import COLUMNS
 
     ok = [r for r in rows if r.get("status") == "ok"]
     first = ok[0] if ok else {}
@@ -266,7 +267,7 @@ def _document(args: argparse.Namespace, spec: sv.RunSpec, sets: list, rows: list
         "problem": problem,
         "limits_used": limits.to_file_dict(),
         "versions": export.versions(),
-        "columns": sv.COLUMNS,
+        "columns": COLUMNS,
         "rows": [
             {
                 "set": r["set"],

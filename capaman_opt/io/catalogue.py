@@ -32,7 +32,7 @@ Resumption
     rows whose task raised an unexpected exception or killed two workers (``killed``)
     are computed again, since their cause may not recur.
 Outputs
-    ``DIR/survey.csv`` (columns ``quake.survey.COLUMNS``, floats at 17 significant
+    ``DIR/survey.csv`` (columns ``survey.engine.COLUMNS``, floats at 17 significant
     digits, booleans ``true``/``false``, empty cells where there is no value; never NaN)
     and ``DIR/survey.json``, both written atomically.
 """
@@ -53,7 +53,7 @@ from typing import Any
 
 from capaman_opt.errors import InputError
 from capaman_opt.io.export import atomic_open, write_json
-from capaman_opt.quake.survey import COLUMNS, Component, FileInfo, RecordSet, RunSpec
+from capaman_opt.survey.sets import COLUMNS, Component, FileInfo, RecordSet, RunSpec
 
 RECORD_SUFFIXES = (".at2", ".vt2", ".dt2", ".v2", ".acc", ".csv")
 _REQUIRED = ("set", "file", "axis")

@@ -19,9 +19,10 @@ from collections.abc import Sequence
 import numpy as np
 
 from capaman_opt.caching import cache_root
+from capaman_opt.ground_motion import losses, processing
+from capaman_opt.ground_motion.record import Record
 from capaman_opt.io.cache_entries import code_key, load_entry, store_entry
-from capaman_opt.io.records import Record
-from capaman_opt.quake import ground, losses, processing
+from capaman_opt.quake import ground
 from capaman_opt.quake.ground import RecordMotion
 
 MAX_ENTRIES = 64  # a few MB at most: a 90 s record's motion is ~1.3 MB

@@ -31,17 +31,19 @@ from typing import Any
 import numpy as np
 
 from capaman_opt.errors import InputError
+from capaman_opt.ground_motion.processing import ProcessingSettings
+from capaman_opt.ground_motion.record import Record
 from capaman_opt.io import problem_file, processed, rooms
 from capaman_opt.io.problem_file import Problem, Section
-from capaman_opt.io.records import Record, read_peer_series, read_record
+from capaman_opt.io.records import read_peer_series, read_record
 from capaman_opt.model.model import Model
 from capaman_opt.model.params import Robot
 from capaman_opt.quake.defaults import DEFAULT_LIMITS, IK_COND_MAX, SCALE_TOL
 from capaman_opt.quake.fit import FitSettings
 from capaman_opt.quake.ground import parse_axes
 from capaman_opt.quake.home import ALLOW_KEY, singular_home
-from capaman_opt.quake.processing import ProcessingSettings, Similitude
 from capaman_opt.quake.runs import QuakeJob
+from capaman_opt.quake.similitude import Similitude
 
 QUAKE_KEYS = (
     "records", "units", "axes", "length_scale", "time_scale", "amplitude_scale", "home_alpha_deg",

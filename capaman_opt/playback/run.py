@@ -417,7 +417,7 @@ def quake_fidelity(table: CrankTable, t: np.ndarray, played: Evaluation, st: Pla
     (default: those of ``quake fit``), scaled by the table's time scale
     (d t_s / d t_record_s).
     """
-    from capaman_opt.quake import processing
+    from capaman_opt.ground_motion import spectra
 
     t_rec = _record_time(table, t)
     on = np.isfinite(t_rec)
@@ -441,7 +441,7 @@ def quake_fidelity(table: CrankTable, t: np.ndarray, played: Evaluation, st: Pla
     for ax, (j, target) in targets.items():
         if top == 0 or pga[ax] < _AXIS_SHARE * top:
             continue
-        f = processing.fidelity(target, played.pose_ddot[on, j], st.servo_period_s, periods=periods)
+        f = spectra.fidelity(target, played.pose_ddot[on, j], st.servo_period_s, periods=periods)
         played_pga = float(np.max(np.abs(played.pose_ddot[on, j])))
         out["axes"][ax] = f | {"pga_target_mps2": pga[ax], "pga_played_mps2": played_pga}
     return out

@@ -19,8 +19,8 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
+from capaman_opt.ground_motion.spectra import compare_displacement
 from capaman_opt.io.records import read_peer_series
-from capaman_opt.quake.spectra import compare_displacement
 from capaman_opt.quake.target import PlatformTarget
 
 FIGURE = "peer_displacement.png"

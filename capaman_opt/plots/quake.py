@@ -391,7 +391,7 @@ def spectra(
     both spectra are computed on the same samples. Record periods (table / T) on top.
     """
     m = len(target.axes)
-    from capaman_opt.quake.spectra import response_spectrum  # SciPy: only the fit draws spectra
+    from capaman_opt.ground_motion.spectra import response_spectrum  # SciPy: only the fit draws spectra
 
     fig, axs = _figure((4.6 * m + 1, 4.4), 1, m, sharex=False, top_in=0.95, bottom_in=0.6, wspace_in=0.95)
     per = np.asarray(periods, float)

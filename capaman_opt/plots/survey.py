@@ -24,7 +24,7 @@ from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.ticker import NullFormatter  # noqa: E402
 
 from capaman_opt.limits import DEG, Limits  # noqa: E402
-from capaman_opt.quake.sizing import share_feasible  # noqa: E402
+from capaman_opt.survey.sizing import share_feasible  # noqa: E402
 
 
 def _colours(names: Sequence[str]) -> dict[str, str]:

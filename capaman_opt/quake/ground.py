@@ -16,10 +16,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from capaman_opt.errors import InputError
-from capaman_opt.io.records import Record
+from capaman_opt.ground_motion.losses import component_losses
+from capaman_opt.ground_motion.processing import ProcessingSettings, process
+from capaman_opt.ground_motion.record import Record
 from capaman_opt.quake.defaults import DEFAULT_BAND, QUAKE_PROCESSING
-from capaman_opt.quake.losses import component_losses
-from capaman_opt.quake.processing import ProcessingSettings, process
 from capaman_opt.quake.target import AXES, axis_peaks
 
 _VERTICAL = re.compile(r"^(up|dwn|down|ud|v|vert|vertical|z|hnz?up)$", re.I)

@@ -18,11 +18,12 @@ from typing import Any
 import numpy as np
 
 from capaman_opt.errors import InputError
+from capaman_opt.ground_motion.processing import resample
 from capaman_opt.quake.ground import RecordMotion
 from capaman_opt.quake.home import HomeChoice
-from capaman_opt.quake.processing import Similitude, resample
 from capaman_opt.quake.ramp import describe
 from capaman_opt.quake.ramp import plan as ramp_plan
+from capaman_opt.quake.similitude import Similitude
 from capaman_opt.quake.target import PlatformTarget
 
 

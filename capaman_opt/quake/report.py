@@ -16,16 +16,16 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from capaman_opt.ground_motion.spectra import compare_displacement
 from capaman_opt.limits import DEG, LimitCheck, Limits
 from capaman_opt.model.model import Evaluation
 from capaman_opt.quake.defaults import IK_TOL
-from capaman_opt.quake.spectra import compare_displacement
 
 if TYPE_CHECKING:  # types only: the check imports this module
     from capaman_opt.quake.feasibility import QuakeCheck
     from capaman_opt.quake.ground import RecordMotion
     from capaman_opt.quake.home import HomeChoice
-    from capaman_opt.quake.processing import Similitude
+    from capaman_opt.quake.similitude import Similitude
     from capaman_opt.quake.target import PlatformTarget
 
 
@@ -258,7 +258,7 @@ def run_report(
 
 
 def peer_displacement(motion: RecordMotion, peer: dict[str, dict]) -> dict:
-    """Our processed displacement against PEER's own, per axis (``processing.compare_displacement``,
+    """Our processed displacement against PEER's own, per axis (``spectra.compare_displacement``,
     PEER's as the reference, record time, the same window).
 
     ``peer`` : by record file, PEER's displacement beside it as read by the io layer:

@@ -21,10 +21,10 @@ from capaman_opt.quake.feasibility import IKBase, QuakeCheck
 from capaman_opt.quake.ground import RecordMotion, prepare
 from capaman_opt.quake.home import HomeChoice, resolve_home
 from capaman_opt.quake.mapping import to_platform
-from capaman_opt.quake.processing import Similitude
 from capaman_opt.quake.ramp import RampedCheck, checked
 from capaman_opt.quake.report import check_report, fit_limits_report, parasitic, run_report
 from capaman_opt.quake.search import max_length_scale, min_time_scale
+from capaman_opt.quake.similitude import Similitude
 from capaman_opt.quake.target import PlatformTarget
 from capaman_opt.quake.verdict import evaluation_violations
 

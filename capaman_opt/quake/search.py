@@ -26,8 +26,8 @@ from capaman_opt.quake.feasibility import IKBase, QuakeCheck
 from capaman_opt.quake.ground import RecordMotion
 from capaman_opt.quake.home import HomeChoice
 from capaman_opt.quake.mapping import to_platform
-from capaman_opt.quake.processing import Similitude
 from capaman_opt.quake.ramp import checked
+from capaman_opt.quake.similitude import Similitude
 from capaman_opt.quake.target import PlatformTarget
 
 

@@ -32,13 +32,10 @@ Modules, one role each:
 ``verify``        the checks before (geometry, static torque) and after (dense) a solve;
 ``cache``         bounded caches of the built NLPs (``cache_info``).
 
-The problem-file reader is ``capaman_opt.io.timing_problem.from_problem`` (also reachable
-here as ``timing.from_problem``).
+The problem-file reader is ``capaman_opt.io.timing_problem.from_problem`` (the edge: the core imports no io).
 """
 
 from __future__ import annotations
-
-from typing import Any
 
 from capaman_opt.timing.cache import cache_info
 from capaman_opt.timing.coefficients import (
@@ -84,17 +81,6 @@ __all__ = [
     "Grid", "GridSchedule", "Initial", "LinearPath", "LinearSchedule", "Method", "MotionPath", "Objective",
     "PathMethod", "PathSchedule", "PerCrankSchedule", "PhasePlane", "Progress", "Schedule", "Solution",
     "SplinePath", "Status", "TimingProblem", "TimingResult", "Transcription", "base_schedule", "cache_info",
-    "check_geometry", "feasible", "from_problem", "jerk_and_torque_rate", "least_feasible_duration", "make_grid",
+    "check_geometry", "feasible", "jerk_and_torque_rate", "least_feasible_duration", "make_grid",
     "max_feasible_b", "method_for", "path_coefficients", "run", "solve", "torque_squared",
 ]  # fmt: skip
-
-_IO_NAMES = ("from_problem", "PATH_KEYS", "OBJECTIVE_KEYS", "TIMING_KEYS", "SOLVER_KEYS")
-
-
-def __getattr__(name: str) -> Any:
-    # The reader lives at the edge (io); it is loaded on first use so that the core imports no io.
-    if name in _IO_NAMES:
-        from capaman_opt.io import timing_problem
-
-        return getattr(timing_problem, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -11,7 +11,7 @@ from testdata import PROBLEMS, RECORDS
 from capaman_opt.errors import InputError
 from capaman_opt.io import catalogue as cat
 from capaman_opt.io import problem_file, survey_problem
-from capaman_opt.quake import survey as sv
+from capaman_opt.survey.sets import Component, RecordSet, RunSpec, event_station, group_sets
 
 ELC = RECORDS / "RSN6_IMPVALL.I_I-ELC180.AT2"
 
@@ -109,19 +109,19 @@ def test_folders_and_globs_take_record_files_only_and_files_as_given(tmp_path: P
     ],
 )  # fmt: skip
 def test_event_and_station_from_the_header(desc: str, comp: str, event: str, station: str) -> None:
-    assert sv.event_station(desc, comp) == (event, station)
+    assert event_station(desc, comp) == (event, station)
 
 
 def test_files_group_by_folder_event_and_station() -> None:
     files = cat.expand([str(RECORDS)])
-    sets = sv.group_sets(cat.file_infos(files))
+    sets = group_sets(cat.file_infos(files))
     by_id = {s.id: s for s in sets}
     # El Centro's three components form one set; the V2's three channels are one file; DT2 files stand alone
     assert [Path(c.file).name for c in by_id["RSN6_IMPVALL.I_I-ELC"].components] == [
         "RSN6_IMPVALL.I_I-ELC-UP.AT2", "RSN6_IMPVALL.I_I-ELC180.AT2", "RSN6_IMPVALL.I_I-ELC270.AT2"]  # fmt: skip
     assert {"RSN6_IMPVALL.I_I-ELC-UP", "RSN6_IMPVALL.I_I-ELC180", "ce89486SampleInput", "elCentro"} <= set(by_id)
     assert len(sets) == 9 and len({s.id for s in sets}) == 9
-    assert len(sv.group_sets(cat.file_infos(files), by="file")) == 11
+    assert len(group_sets(cat.file_infos(files), by="file")) == 11
 
 
 # --------------------------------------------------------------------------- keys and rows
@@ -138,12 +138,12 @@ def test_the_run_key_changes_with_every_argument_and_the_version() -> None:
 def test_a_row_key_changes_with_the_set_and_the_file_content(tmp_path: Path) -> None:
     f = tmp_path / "r.AT2"
     shutil.copy(ELC, f)
-    spec = sv.RunSpec(key="k")
-    s = sv.RecordSet("s", (sv.Component(str(f), "r.AT2", None, ("x",)),))
+    spec = RunSpec(key="k")
+    s = RecordSet("s", (Component(str(f), "r.AT2", None, ("x",)),))
     k0 = cat.row_key(spec, s, {str(f): cat.file_hash(str(f))})
     assert cat.row_key(spec, s, {str(f): cat.file_hash(str(f))}) == k0
-    assert cat.row_key(sv.RunSpec(key="k2"), s, {str(f): cat.file_hash(str(f))}) != k0
-    assert cat.row_key(spec, sv.RecordSet("s", (sv.Component(str(f), "r.AT2", None, ("y",)),)), {}) != k0
+    assert cat.row_key(RunSpec(key="k2"), s, {str(f): cat.file_hash(str(f))}) != k0
+    assert cat.row_key(spec, RecordSet("s", (Component(str(f), "r.AT2", None, ("y",)),)), {}) != k0
     f.write_bytes(f.read_bytes() + b"\n")
     assert cat.row_key(spec, s, {str(f): cat.file_hash(str(f))}) != k0
     assert cat.file_hash(str(tmp_path / "none")) == "missing"

@@ -18,7 +18,8 @@ from hypothesis import strategies as st
 from testdata import RECORDS as SHARED
 
 from capaman_opt.errors import InputError
-from capaman_opt.io.records import Record, read_csv, read_record
+from capaman_opt.ground_motion.record import Record
+from capaman_opt.io.records import read_csv, read_record
 
 AT2_FILES = ["elCentro.AT2", "A-ELC180.AT2", "Oak_2_50_5_FN.AT2", "RSN57_SFERN_ORR021.AT2"]
 V2_FILE = "ce89486SampleInput.v2"

@@ -29,7 +29,7 @@ from capaman_opt.model.model import condition_3x3
 from capaman_opt.quake import feasibility, home, runs, search
 from capaman_opt.quake.fit import fit
 from capaman_opt.quake.mapping import _upsampled
-from capaman_opt.quake.processing import Similitude
+from capaman_opt.quake.similitude import Similitude
 from capaman_opt.quake.target import PlatformTarget
 
 DEG = math.pi / 180.0

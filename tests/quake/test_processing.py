@@ -15,22 +15,19 @@ from scipy import signal
 from scipy.integrate import solve_ivp
 
 from capaman_opt.errors import InputError
-from capaman_opt.quake.processing import (
+from capaman_opt.ground_motion.processing import (
     Ground,
     ProcessingSettings,
-    Similitude,
     bandpass,
     baseline_correct,
-    compare_displacement,
     cosine_taper,
     demean,
-    fidelity,
     integrate,
     process,
     resample,
-    response_spectrum,
-    scale,
 )
+from capaman_opt.ground_motion.spectra import compare_displacement, fidelity, response_spectrum
+from capaman_opt.quake.similitude import Similitude, scale
 
 G = 9.80665  # m/s^2 per g (standard gravity)
 

@@ -22,8 +22,8 @@ from scipy.integrate import cumulative_trapezoid
 
 from capaman_opt import quake as q
 from capaman_opt.cli import main
-from capaman_opt.io.records import Record
-from capaman_opt.quake.losses import LOSS_WARN, processing_lines
+from capaman_opt.ground_motion.losses import LOSS_WARN, processing_lines
+from capaman_opt.ground_motion.record import Record
 
 DT = 0.005  # s: Nyquist 100 Hz, so 40 Hz content is a real part of the record
 DURATION = 20.0  # s: 40 periods of the 2 Hz sine

@@ -24,7 +24,7 @@ from capaman_opt.errors import InputError
 from capaman_opt.io.records import read_record
 from capaman_opt.limits import Limits
 from capaman_opt.limits import check as check_limits
-from capaman_opt.quake.processing import Similitude
+from capaman_opt.quake.similitude import Similitude
 
 B, H = 0.080, 0.116  # crank and rod lengths of the preset (MODEL.md section 2)
 HOME_DEG = 60.0
@@ -420,7 +420,7 @@ def test_fit_cli_exports_a_table_within_its_limits(tmp_path: Path, record: Path,
 
 
 def test_down_component_is_flipped_to_positive_up() -> None:
-    from capaman_opt.io.records import Record
+    from capaman_opt.ground_motion.record import Record
 
     t = DT * np.arange(801)
     a = ground_accel(t)

@@ -26,7 +26,7 @@ from capaman_opt.io.records import read_record
 from capaman_opt.limits import Limits
 from capaman_opt.limits import check as check_limits
 from capaman_opt.quake import ramp, runs
-from capaman_opt.quake.processing import Similitude
+from capaman_opt.quake.similitude import Similitude
 from capaman_opt.quake.target import PlatformTarget
 
 ELC = RECORDS / "RSN6_IMPVALL.I_I-ELC180.AT2"

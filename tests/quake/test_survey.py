@@ -25,7 +25,7 @@ from testdata import PROBLEMS, RECORDS
 from capaman_opt.cli import main
 from capaman_opt.io import catalogue as cat
 from capaman_opt.limits import KINDS, Limits
-from capaman_opt.quake import sizing
+from capaman_opt.survey import sizing
 
 SHIPPED = Path(str(resources.files("capaman_opt") / "data" / "records"))
 ARGS = ["--length-scale", "0.05", "--no-search"]

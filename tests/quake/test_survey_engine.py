@@ -20,44 +20,45 @@ from testdata import RECORDS
 
 from capaman_opt.cli import main
 from capaman_opt.io import catalogue as cat
-from capaman_opt.quake import survey as sv
-from capaman_opt.quake import survey_task
+from capaman_opt.survey import engine as sv
+from capaman_opt.survey import task as survey_task
+from capaman_opt.survey.sets import Component, RecordSet, RunSpec, base_row
 
 # the worker processes cannot import this file: its tasks travel by value
 cloudpickle.register_pickle_by_value(sys.modules[__name__])
 
-COMP = (sv.Component("/nonexistent", "x"),)
+COMP = (Component("/nonexistent", "x"),)
 
 
-def _sets(*ids: str) -> list[sv.RecordSet]:
-    return [sv.RecordSet(i, COMP) for i in ids]
+def _sets(*ids: str) -> list[RecordSet]:
+    return [RecordSet(i, COMP) for i in ids]
 
 
-def _ok(rset: sv.RecordSet) -> dict:
-    return {**sv.base_row(rset, "ok"), "elapsed_s": 0.0, "worker": "w"}
+def _ok(rset: RecordSet) -> dict:
+    return {**base_row(rset, "ok"), "elapsed_s": 0.0, "worker": "w"}
 
 
-def _crash_task(spec: sv.RunSpec, rset: sv.RecordSet) -> dict:
+def _crash_task(spec: RunSpec, rset: RecordSet) -> dict:
     if rset.id == "crash":
         os._exit(1)  # the worker process dies, as under the OOM killer
     return _ok(rset)
 
 
-def _unpicklable_task(spec: sv.RunSpec, rset: sv.RecordSet) -> dict:
+def _unpicklable_task(spec: RunSpec, rset: RecordSet) -> dict:
     row = _ok(rset)
     if rset.id == "lock":
         row["details"] = threading.Lock()  # no plain data: no cluster can hand it back
     return row
 
 
-def _raising_task(spec: sv.RunSpec, rset: sv.RecordSet) -> dict:
+def _raising_task(spec: RunSpec, rset: RecordSet) -> dict:
     raise ValueError(f"no answer for {rset.id}")
 
 
 def _survey(workers: int, task, ids: tuple[str, ...]) -> dict[int, dict]:
     rows: dict[int, dict] = {}
     with sv.dask_client(workers) as client:
-        n = sv.run_survey(client, sv.RunSpec(key="k"), _sets(*ids), list(range(len(ids))), rows.__setitem__,
+        n = sv.run_survey(client, RunSpec(key="k"), _sets(*ids), list(range(len(ids))), rows.__setitem__,
                           task=task)  # fmt: skip
     assert n == len(ids)
     return rows
@@ -92,13 +93,13 @@ def test_a_failing_parent_raises_its_exception_and_closes_the_cluster(error: Bas
     with pytest.raises(type(error)):  # the client's exit is part of what is tested
         with sv.dask_client(0) as client:
             try:
-                sv.run_survey(client, sv.RunSpec(key="k"), _sets("a", "b", "c"), [0, 1, 2], on_row, task=_crash_task)
+                sv.run_survey(client, RunSpec(key="k"), _sets("a", "b", "c"), [0, 1, 2], on_row, task=_crash_task)
             finally:
                 seen = client
     assert seen.status == "closed"
 
 
-def _fake_set(spec: sv.RunSpec, rset: sv.RecordSet) -> dict:
+def _fake_set(spec: RunSpec, rset: RecordSet) -> dict:
     return {**_ok(rset), "feasible": True, "length_scale": 0.05, "time_scale": 0.2236}
 
 

@@ -38,11 +38,11 @@ import os
 from pathlib import Path
 
 from capaman_opt.errors import InputError, suggest
+from capaman_opt.ground_motion.record import Record
 from capaman_opt.io.records.base import (
     _CARD_SEARCH_LINES,
     G0,
     UNITS,
-    Record,
     _accel_unit_arg,
     _load,
     _settle_units,
@@ -55,7 +55,6 @@ from capaman_opt.io.records.v2 import _V2_DESCRIPTOR_LOOSE, _records_from_v2, re
 __all__ = [
     "G0",
     "UNITS",
-    "Record",
     "read_record",
     "read_at2",
     "read_v2",

@@ -10,11 +10,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from capaman_opt.errors import InputError
+from capaman_opt.ground_motion.record import Record
 from capaman_opt.io.records.base import (
     _ACCEL_NAMES,
     _CANONICAL,
     _CARD_SEARCH_LINES,
-    Record,
     _accel_unit_arg,
     _canon_unit,
     _fail,

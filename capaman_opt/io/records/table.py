@@ -10,11 +10,11 @@ import re
 import numpy as np
 
 from capaman_opt.errors import InputError, suggest
+from capaman_opt.ground_motion.record import Record
 from capaman_opt.io.records.base import (
     _CANONICAL,
     _MAX_ABS,
     _NUM,
-    Record,
     _accel_unit_arg,
     _canon_unit,
     _fail,

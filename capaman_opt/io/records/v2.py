@@ -10,9 +10,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from capaman_opt.errors import InputError
+from capaman_opt.ground_motion.record import Record
 from capaman_opt.io.records.base import (
     _CANONICAL,
-    Record,
     _canon_unit,
     _fail,
     _load,

@@ -8,10 +8,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from capaman_opt.errors import InputError, SolverError
+from capaman_opt.ground_motion import spectra
 from capaman_opt.limits import LimitCheck, Limits, check, describe_violation, violations
 from capaman_opt.model.model import Evaluation, Model
 from capaman_opt.motion import Trajectory, uniform_times
-from capaman_opt.quake import spectra
 from capaman_opt.quake.fit.nodes import NodeMotion
 from capaman_opt.quake.fit.settings import FitSettings, finite
 from capaman_opt.quake.target import PlatformTarget
@@ -34,7 +34,7 @@ class FitResult:
     trajectory : crank motion at the target's samples ``target.t`` (table time, SI).
     evaluation : ``model.evaluate`` of the dense resampling that ``checks`` were computed on.
     checks : ``limits.check`` of the dense evaluation (exact crank jerk supplied).
-    fidelity : per mapped axis name, ``processing.fidelity`` of target vs achieved
+    fidelity : per mapped axis name, ``spectra.fidelity`` of target vs achieved
         acceleration (table time, periods scaled by the target's time scale).
     achieved_accel : (N, n_axes) platform acceleration of H on the mapped axes (m/s^2).
     achieved_disp : (N, n_axes) displacement of H from home on the mapped axes (m).

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from capaman_opt.quake.processing import Ground, ProcessingSettings, integrate, process
+from capaman_opt.ground_motion.processing import Ground, ProcessingSettings, integrate, process
 
 #: Share of a peak (PGA, PGV) whose removal by processing is said on screen, with its cause.
 LOSS_WARN = 0.05

@@ -3,7 +3,7 @@
 :func:`run_set` reads the set's files through the io layer (``io.quake_problem.read``, the
 ``quake check`` reader), picks the set's channels and axes, runs ``quake.runs.run_check``
 and turns the report into one row (:func:`check_row`: the columns of
-``quake.survey.COLUMNS``). It never raises: any exception becomes a row with
+``survey.engine.COLUMNS``). It never raises: any exception becomes a row with
 ``status = "failed"``, ``error_kind`` "input" (the input's fault: an answer, reused on
 resume) or "exception" (computed again on resume), and the message in ``error``.
 
@@ -17,7 +17,7 @@ which hold only what is solved again bit for bit).
 Extra figures beyond the report: the peaks of the record as read (integrated from rest,
 unprocessed) against the processed ones; the binding limit of each scale search, by one
 check just beyond the scale found; the peaks and the ``feasible_except_*`` flags of the
-motor sizing (``quake.sizing``).
+motor sizing (``survey.sizing``).
 """
 
 from __future__ import annotations
@@ -34,13 +34,14 @@ import numpy as np
 
 from capaman_opt.caching import LRU
 from capaman_opt.errors import InputError
+from capaman_opt.ground_motion.processing import integrate
 from capaman_opt.limits import DEG
 from capaman_opt.quake.home import HomeChoice
 from capaman_opt.quake.mapping import to_platform
-from capaman_opt.quake.processing import Similitude, integrate
 from capaman_opt.quake.ramp import checked
 from capaman_opt.quake.runs import CheckRun, QuakeJob, run_check
-from capaman_opt.quake.survey import AXES, RecordSet, RunSpec, base_row, event_station
+from capaman_opt.quake.similitude import Similitude
+from capaman_opt.survey.sets import AXES, RecordSet, RunSpec, base_row, event_station
 
 _COLUMNS_BY_AXIS = [(q, u) for q, u in (("a", "mps2"), ("v", "mps"), ("d", "m"))]
 _MOTOR = ("torque", "speed", "torque_speed")
@@ -222,7 +223,7 @@ def _search_figures(job: _SurveyJob, rep: dict, motion: Any, home: HomeChoice) -
 
 
 def _motor_figures(run: CheckRun, limits: Any) -> dict:
-    """Peaks at the given scales and which limits hold without the motor's (sizing, see ``quake.sizing``)."""
+    """Peaks at the given scales and which limits hold without the motor's (sizing, see ``survey.sizing``)."""
     qc = run.check
     out: dict[str, Any] = {}
     whole = qc.evaluation is not None and bool(qc.valid.all())

@@ -12,7 +12,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from capaman_opt.errors import InputError
-from capaman_opt.quake.series import FloatArray, as_series, check_dt, is_real, pearson, rms
+from capaman_opt.ground_motion.series import FloatArray, as_series, check_dt, is_real, pearson, rms
 
 
 def _check_damping(damping: Any) -> float:

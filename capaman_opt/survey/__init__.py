@@ -1,0 +1,3 @@
+"""Catalogue surveys: record sets from files and catalogues (``sets``), one Dask task per set
+(``task``: the set read and checked as ``quake check`` checks it, one row), the engine that runs them
+(``engine``) and the motor sizing from the rows (``sizing``)."""
