@@ -126,7 +126,7 @@ def run_survey(
     One task per set (``pure=False``, ``retries=1``), run through :func:`encoded_row`: a set whose
     task raised or returned a row that cannot be pickled gets a ``failed`` row, a set whose task
     killed two workers a ``killed_row``, on any cluster alike. Returns the number of rows
-    computed. ``task`` (default ``survey_task.run_set``) is replaceable for tests (it must be
+    computed. ``task`` (default ``survey.task.run_set``) is replaceable for tests (it must be
     picklable); ``reused_errors`` counts the error rows among the reused ones, for the progress
     line. An exception raised here (by ``on_row``, ``on_progress``, a KeyboardInterrupt) reaches
     the caller as it is, the sets not yet finished cancelled.

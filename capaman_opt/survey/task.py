@@ -1,4 +1,4 @@
-"""The survey's task: one record set read and checked on a worker, as one row (``quake.survey``'s engine runs it).
+"""The survey's task: one record set read and checked on a worker, as one row (``survey.engine`` runs it).
 
 :func:`run_set` reads the set's files through the io layer (``io.quake_problem.read``, the
 ``quake check`` reader), picks the set's channels and axes, runs ``quake.runs.run_check``
