@@ -22,7 +22,8 @@ from capaman_opt.ground_motion.record import Record
 from capaman_opt.quake.defaults import DEFAULT_BAND, QUAKE_PROCESSING
 from capaman_opt.quake.target import AXES, axis_peaks
 
-_VERTICAL = re.compile(r"^(up|dwn|down|ud|v|vert|vertical|z|hnz?up)$", re.I)
+# PEER names its verticals UP, -UP, DWN/DOWN, V, -V and VRT (the "-" is the file name's separator, not a sign)
+_VERTICAL = re.compile(r"^-?(up|dwn|down|ud|v|vrt|vert|vertical|z|hnz?up)$", re.I)
 _DOWN = re.compile(r"^(dwn|down)$", re.I)
 
 
@@ -60,7 +61,7 @@ class RecordMotion:
 
 
 def is_vertical(component: str) -> bool:
-    """True for component names of a vertical channel (UP, Up, DWN, V, ...; a CSV column's unit suffix
+    """True for component names of a vertical channel (UP, -UP, DWN, V, VRT, ...; a CSV column's unit suffix
     such as ``UP_m/s^2`` or ``UP [g]`` is ignored)."""
     c = component.strip()
     return bool(_VERTICAL.match(c.replace(" ", "")) or _VERTICAL.match(re.split(r"[_\s\[(]", c)[0]))

@@ -384,6 +384,9 @@ def test_axes_mapping() -> None:
     assert q.default_axes(["UP_m/s^2"]) == ["z"] and q.default_axes(["DWN [g]"]) == ["z"]
     assert q.default_axes(["180"]) == ["x"]
     assert q.default_axes(["180 Deg", "90 Deg", "Up"]) == ["x", "y", "z"]
+    # every vertical name of a PEER NGA-West2 download (RSN40's header names its -UP file VRT)
+    for v in ("UP", "-UP", "DWN", "DOWN", "V", "-V", "VRT"):
+        assert q.default_axes(["33", "303", v]) == ["x", "y", "z"], v
     assert q.parse_axes("x,-,z", 3) == ["x", None, "z"]
     with pytest.raises(InputError, match="each axis"):
         q.parse_axes("x,x", 2)

@@ -75,7 +75,7 @@ def test_survey_csv_is_byte_identical_across_orders_workers_and_resumption(surve
     texts = {k: (d / "survey.csv").read_bytes() for k, d in surveys.items() if not k.startswith("check:")}
     ref = texts["sorted_w0"]
     rows = cat.read_survey_csv(surveys["sorted_w0"] / "survey.csv")
-    assert len(rows) == 13 and sum(r["status"] == "ok" for r in rows) == 12
+    assert len(rows) == 13 and all(r["status"] == "ok" for r in rows)
     firsts = [r["record"].split(";")[0] for r in rows]
     assert firsts == sorted(firsts)  # sets in the order of their files' paths, whatever order they came in
     for k, t in texts.items():
@@ -119,4 +119,4 @@ def test_every_row_is_the_single_check_of_its_set(surveys: dict[str, Path]) -> N
             assert row[k] == _cell(v), f"{row['set']} {k}: survey {row[k]}, check {_cell(v)}"
         assert details[row["set"]]["home_alpha_deg"] == rep["home"]["alpha_deg"], row["set"]
         compared += 1
-    assert compared == 12
+    assert compared == 13
