@@ -52,6 +52,7 @@ from pathlib import Path
 from typing import Any
 
 from capaman_opt.errors import InputError
+from capaman_opt.io import archive
 from capaman_opt.io.export import atomic_open, write_json
 from capaman_opt.survey.sets import COLUMNS, Component, FileInfo, RecordSet, RunSpec
 
@@ -206,12 +207,15 @@ def run_key(spec_fields: dict, version: str) -> str:
 
 
 def file_hash(path: str) -> str:
-    """SHA-256 of a file's bytes, or ``"missing"`` / ``"unreadable"``."""
+    """SHA-256 of a file's bytes (a zip member named as a path too), or ``"missing"`` / ``"unreadable"``."""
     h = hashlib.sha256()
     try:
-        with open(path, "rb") as fh:
-            for chunk in iter(lambda: fh.read(1 << 20), b""):
-                h.update(chunk)
+        if archive.split(path) is not None:
+            h.update(archive.read_bytes(path))
+        else:
+            with open(path, "rb") as fh:
+                for chunk in iter(lambda: fh.read(1 << 20), b""):
+                    h.update(chunk)
     except FileNotFoundError:
         return "missing"
     except OSError:

@@ -6,9 +6,9 @@ from __future__ import annotations
 import os
 import re
 from dataclasses import dataclass
-from pathlib import Path
 
 from capaman_opt.errors import InputError, suggest
+from capaman_opt.io import archive
 
 G0 = 9.80665  # m/s^2 per g (standard gravity)
 
@@ -95,7 +95,7 @@ def _show(tok: str) -> str:
 def _load(path: str | os.PathLike[str]) -> _Text:
     name = os.fspath(path)
     try:
-        data = Path(name).read_bytes()
+        data = archive.read_bytes(name)  # a plain file, or a member of a zip named as a path
     except FileNotFoundError:
         raise InputError(f"{name}: file not found") from None
     except IsADirectoryError:
