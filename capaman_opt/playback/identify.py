@@ -36,7 +36,7 @@ from capaman_opt.errors import InfeasibleError, InputError
 from capaman_opt.io.playback_problem import _numbers_of
 from capaman_opt.model.dynamics import BODY_NAMES, barycentric_vector, inverse_dynamics_linear
 from capaman_opt.model.params import Load, Payload, Robot, composite_body
-from capaman_opt.playback.drives import DEFAULT_OMEGA_EPS
+from capaman_opt.playback.drives import DEFAULT_OMEGA_EPS, Friction
 
 K = (1, 2, 3)
 J_NAMES = tuple(f"J_{k}" for k in K)
@@ -618,3 +618,153 @@ def identified_tables(ident: Identification, robot: Robot) -> tuple[dict, str]:
                                        "coulomb_Nm": ident.theta[nb + 6 : nb + 9].tolist(),
                                        "omega_eps_radps": ident.omega_eps}}  # fmt: skip
     return tables, how
+
+
+# ---------------------------------------------------------------------- a whole run
+def _entry(value: np.ndarray | float, std: np.ndarray | float) -> dict:
+    v, s = np.asarray(value, float), np.asarray(std, float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rel = np.where(np.abs(v) > 0, s / np.abs(v), np.nan)
+    return {"value": v.tolist(), "std": s.tolist(), "rel_std": rel.tolist()}
+
+
+def parameters_record(ident: Identification) -> dict:
+    """``parameters`` of identification.json: mass, com, inertia (about the mass centre), links, friction.
+
+    The standard deviations of com and inertia are propagated to first order from those of m, m c
+    and I_H (their correlations neglected, stated in the record).
+    """
+    th, sd = ident.theta, np.nan_to_num(ident.std, nan=np.nan)
+    nb = len(BODY_NAMES)
+    m, com = ident.mass, ident.com
+    com_std = np.sqrt((sd[1:4] / m) ** 2 + (th[1:4] * sd[0] / m**2) ** 2)
+    ih_std = np.zeros((3, 3))
+    for (i, j), s in zip(zip(*np.triu_indices(3), strict=True), sd[4:10], strict=True):
+        ih_std[i, j] = ih_std[j, i] = s
+    return {
+        "mass_kg": _entry(m, sd[0]),
+        "com_m": _entry(com, com_std),
+        "inertia_kgm2": _entry(ident.inertia_c, ih_std) | {
+            "about": "the mass centre, platform axes (std: of the inertia about H)",
+            "about_H": ident.inertia_h.tolist()},
+        "first_moment_kgm": _entry(th[1:4], sd[1:4]),
+        "crank_inertia_kgm2": _entry(th[nb : nb + 3], sd[nb : nb + 3]),
+        "friction": {"viscous_Nms": _entry(th[nb + 3 : nb + 6], sd[nb + 3 : nb + 6]),
+                     "coulomb_Nm": _entry(th[nb + 6 : nb + 9], sd[nb + 6 : nb + 9]),
+                     "omega_eps_radps": ident.omega_eps},
+        "std_note": "from the residual variance and (W^T W)^-1 of the identified columns; NaN (null) where "
+                    "a parameter is kept at the prior; com std to first order, correlations neglected",
+    }  # fmt: skip
+
+
+def toml_text(tables: dict, header: str) -> str:
+    """TOML of nested tables of numbers, lists of numbers and strings (what identified.toml holds)."""
+
+    def value(v: object) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, (int, float)):
+            return repr(float(v)) if math.isfinite(float(v)) else "0.0"
+        if isinstance(v, str):
+            return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+        return "[" + ", ".join(value(x) for x in v) + "]"
+
+    lines = [f"# {h}" for h in header.splitlines()]
+
+    def table(name: str, d: dict) -> None:
+        subs = [(k, v) for k, v in d.items() if isinstance(v, dict)]
+        if len(subs) < len(d):  # a table of sub-tables only needs no header of its own
+            lines.extend(["", f"[{name}]"])
+        lines.extend(f"{k} = {value(v)}" for k, v in d.items() if not isinstance(v, dict))
+        for k, v in subs:
+            table(f"{name}.{k}", v)
+
+    for name, d in tables.items():
+        table(name, d)
+    return "\n".join(lines) + "\n"
+
+
+@dataclass
+class IdentifyRun:
+    """A whole ``identify``: the log (and validation log) smoothed, the estimate, its torque fits.
+
+    ``fits`` are the (label, t, logged torque, predicted torque) curves of the torque-fit figure;
+    ``tables``/``how`` the identified problem tables and the body split (``identified_tables``).
+    """
+
+    log: Log
+    val: Log | None
+    ident: Identification
+    prior: np.ndarray
+    tables: dict
+    how: str
+    fit: dict
+    fit_val: dict | None
+    fits: list
+    problem: dict | None = None
+
+    def toml(self) -> str:
+        """The text of identified.toml."""
+        header = (f"capaman-opt identify {self.log.source}: the identified moving body ({self.how}), link "
+                  "inertias and\nfriction. Use with any verb: capaman-opt <verb> --problem this file (or copy "
+                  "its tables).")
+        return toml_text(self.tables, header)
+
+    def to_dict(self) -> dict:
+        """The record of identification.json (versions added by the writer)."""
+        ident, log, val, fit, fit_val = self.ident, self.log, self.val, self.fit, self.fit_val
+        return {
+            "parameters": parameters_record(ident),
+            "condition_number": ident.condition_number,
+            "condition_number_identified": ident.condition_number_identified,
+            "condition_scaling": "regressor columns scaled to unit Euclidean norm over the fitted samples",
+            "torque_rms_error_Nm": {"log": fit["all_Nm"], "validate": None if fit_val is None else fit_val["all_Nm"]},
+            "torque_fit": {"log": fit, "validate": fit_val},
+            "identified": [n for n, b in zip(PARAM_NAMES, ident.identified, strict=True) if b],
+            "unidentifiable": ident.unidentifiable,
+            "parameter_vector": {"names": list(PARAM_NAMES), "units": list(PARAM_UNITS),
+                                 "value": ident.theta.tolist(), "std": ident.std.tolist(),
+                                 "prior": self.prior.tolist()},
+            "consistency": ident.consistency,
+            "smoothing": ident.smoothing,
+            "samples_fitted": ident.samples,
+            "not_estimated": "G_k (parallelogram weights), rod masses, geometry and load: the problem's",
+            "identified_toml": {"file": "identified.toml", "body_split": self.how},
+            "inputs": {"log": log.source, "log_torque_columns": f"{log.torque_columns}{{k}}_Nm",
+                       "log_samples": int(log.t.size), "log_period_s": log.period,
+                       "validate": val.source if val is not None else None, "problem": self.problem},
+        }  # fmt: skip
+
+    def lines(self, stem: str) -> list[str]:
+        """The summary printed on stdout (the mass, the condition number, the torque fit, what is not identified)."""
+        m = parameters_record(self.ident)["mass_kg"]
+        first = (f"{stem}: moving mass {m['value']:.6g} kg (std {m['std']:.3g}); condition number "
+                 f"{self.ident.condition_number:.4g} (columns scaled); torque RMS error {self.fit['all_Nm']:.4g} N m"
+                 + (f", on {self.val.source}: {self.fit_val['all_Nm']:.4g} N m" if self.fit_val else ""))  # fmt: skip
+        return [first, *(f"  not identified: {u}" for u in self.ident.unidentifiable)]
+
+
+def identify_run(
+    log_path: str, validate_path: str | None, robot: Robot, payload: Payload | None, load: Load | None,
+    friction: Friction, window_s: float, problem: dict | None = None,
+) -> IdentifyRun:
+    """Read the log(s) -> smooth -> identify -> the torque fits: everything ``identify`` writes.
+
+    ``friction`` is the problem's ``[playback.friction]`` (``viscous_Nms``, ``coulomb_Nm``,
+    ``omega_eps_radps``): the prior of the friction and the Coulomb law's smoothing.
+    """
+    log = read_log(log_path)
+    val = read_log(validate_path) if validate_path else None
+    data = smooth(log, window_s)
+    val_data = smooth(val, window_s) if val is not None else None
+    reg = Regressor(robot, load, friction.omega_eps_radps)
+    prior = prior_parameters(robot, payload, np.asarray(friction.viscous_Nms), np.asarray(friction.coulomb_Nm))
+    ident = identify(data, reg, prior, robot)
+    tables, how = identified_tables(ident, robot)
+    fit = torque_rms_error(reg, data, ident.theta)
+    fit_val = torque_rms_error(reg, val_data, ident.theta) if val_data is not None else None
+    fits = [("log " + Path(log.source).name, log.t[data.keep], data.tau, predict(reg, data, ident.theta))]
+    if val_data is not None:
+        fits.append(("validation " + Path(val.source).name, val.t[val_data.keep], val_data.tau,
+                     predict(reg, val_data, ident.theta)))  # fmt: skip
+    return IdentifyRun(log, val, ident, prior, tables, how, fit, fit_val, fits, problem)
