@@ -107,14 +107,26 @@ def _check_text(info: dict) -> tuple[str, str, bool]:
     return phase, f"  {word}: step {info['trial']}, {info['scale']:.6g} {verdict}{bracket}", False
 
 
-def run_check(args: argparse.Namespace) -> int:
-    """``quake check``: parse -> check (+ scale searches) -> figures -> write; returns the exit code.
-
-    The check, the export grid's check and both searches run here, one after the other
-    (``runs.run_check``); then the figures are drawn and the crank table (when feasible), the
-    figures and report.json written as one result (``result_dir``).
-    """
+def _write_table(path: Path, ev: Any, t_record: Any) -> None:
+    """The crank table: the simulate columns of ``ev`` and the record time of each row (blank on the ramp)."""
     from capaman_opt.io import export
+
+    cols = export.trajectory_columns(ev)
+    cols["t_record_s"] = t_record
+    export.write_csv(path, cols, blank_nan=("t_record_s",))
+
+
+def _write_report(path: Path, report: dict) -> None:
+    from capaman_opt.io import export
+
+    export.write_json(path, report | {"versions": export.versions()})
+
+
+def run_check(args: argparse.Namespace) -> int:
+    """``quake check``: parse -> ``runs.run_check`` (check, export grid, searches) -> figures -> write.
+
+    The crank table (when feasible), the figures and report.json are written as one result (``result_dir``).
+    """
     from capaman_opt.io.result_dir import result_dir
     from capaman_opt.quake import runs
 
@@ -131,25 +143,16 @@ def run_check(args: argparse.Namespace) -> int:
         run = runs.run_check(job, progress=show)
     finally:
         line.close()
-    report = run.report
     title = f"{job.name}: L = {job.similitude.resolved_length_scale():.4g}, T = {run.target.time_scale:.4g}"
-    images = _check_figures(run.target, run.check, report, title)
-    report["elapsed_s"] = time.perf_counter() - t_start
+    images = _check_figures(run.target, run.check, run.report, title)
+    run.complete(time.perf_counter() - t_start, list(images), job.export_rate_hz)
     with result_dir(d) as staged:
-        written = _save(staged, images)
-        if report["feasible"] and run.table is not None:
-            report["crank_table"] = runs.table_report(run.table, job.export_rate_hz)
-            cols = export.trajectory_columns(run.table.evaluation)
-            cols["t_record_s"] = run.table.target.t_record
-            export.write_csv(staged / "crank_table.csv", cols, blank_nan=("t_record_s",))
-            written.append("crank_table.csv")
-        else:
-            report["crank_table"] = None
-        report["files"] = ["report.json", *written]
-        report["versions"] = export.versions()
-        export.write_json(staged / "report.json", report)
-    _print_check(job.name, report, d, checked=_checked(run.check.checks))
-    return 0 if report["feasible"] else 3
+        _save(staged, images)
+        if run.table_written:
+            _write_table(staged / "crank_table.csv", run.table.evaluation, run.table.target.t_record)
+        _write_report(staged / "report.json", run.report)
+    print("\n".join(run.lines(job.name, d)))
+    return run.exit_code
 
 
 FIT_FIGURES = ("tracking.png", "torque_speed.png", "spectra.png", "parasitic_rotation.png", "peer_displacement.png")
@@ -168,67 +171,10 @@ def _check_figures(target: Any, qc: Any, report: dict, title: str) -> dict[str, 
     })  # fmt: skip
 
 
-def _fmt(v: Any, unit: str = "") -> str:
+def _fmt(v: Any) -> str:
     if v is None:
         return "-"
-    if isinstance(v, float) and not math.isfinite(v):
-        return "inf"
-    u = f" {unit}" if unit else ""
-    return f"{v:.4g}{u}"
-
-
-def _checked(checks: list) -> str:
-    """What was checked, as ``simulate`` says it (``limits.checked_summary``)."""
-    from capaman_opt.limits import checked_summary
-
-    return checked_summary(checks)
-
-
-def _print_check(name: str, r: dict, d: Path, checked: str | None = None) -> None:
-    from capaman_opt.ground_motion.losses import processing_lines
-
-    sim = r["similitude"]
-    axes = ", ".join(f"{a} <- {c}" for a, c in r["axes"].items())
-    word = "FEASIBLE" if r["feasible"] else "NOT FEASIBLE"
-    print(
-        f"{name}: {word} at length scale {sim['length_scale']:.4g}, time scale {sim['time_scale']:.4g} "
-        f"({axes}; {r['target']['samples']} samples, {r['target']['duration_s']:.4g} s of table time)"
-    )
-    h = r["home"]
-    print(
-        f"  home: alpha = {h['alpha_deg'][0]:.2f}, {h['alpha_deg'][1]:.2f}, {h['alpha_deg'][2]:.2f} deg ({h['how']}), "
-        f"z = {h['pose']['z_m'] * 1e3:.2f} mm, theta = {h['pose']['theta_deg']:.2f} deg"
-    )
-    for v in r["verdict"]:
-        print(f"  - {v}")
-    if checked is not None:
-        print(f"  checked: {checked}")
-    print(f"  {'limit':<13}{'crank':>6}{'peak':>14}{'limit':>14}{'margin':>13}{'t (s)':>10}{'record t (s)':>14}")
-    for name, e in r["limits"].items():
-        if not e.get("checked"):
-            continue
-        rel = e.get("margin_rel")
-        if rel is None or not math.isfinite(rel):
-            rel_s = "-"
-        else:
-            rel_s = "ample" if rel >= 100 else (f"{rel * 100:.3g} %" if rel > -100 else f"{rel * 100:.2e} %")
-        print(
-            f"  {name:<13}{e['crank'] if e['crank'] else '-':>6}{_fmt(e['peak'], e['unit']):>14}"
-            f"{_fmt(e['limit'], e['unit']):>14}{rel_s:>13}{_fmt(e['t_s']):>10}{_fmt(e['t_record_s']):>14}"
-            f"{'' if e['ok'] else '  VIOLATED'}"
-        )
-    p = r["parasitic_rotation"]
-    print(
-        "  parasitic rotation (from home): "
-        + "; ".join(f"{k[:-4]} peak {_fmt(v['peak'], 'deg')}, RMS {_fmt(v['rms'], 'deg')}" for k, v in p.items())
-    )
-    for ln in processing_lines(r):
-        print(ln)
-    for k, label in (("max_length_scale", "max length scale"), ("min_time_scale", "min time scale")):
-        v = r.get(k)
-        why = r.get(f"{k}_reason")
-        print(f"  {label}: {_fmt(v)}" + (f" ({why})" if why else ""))
-    print(f"  wrote {d}/: {', '.join(r['files'])}")
+    return "inf" if isinstance(v, float) and not math.isfinite(v) else f"{v:.4g}"
 
 
 class _FitProgress:
@@ -276,15 +222,12 @@ class _FitProgress:
 
 
 def run_fit(args: argparse.Namespace) -> int:
-    """``quake fit``: parse -> best feasible reproduction -> figures -> write; returns the exit code.
+    """``quake fit``: parse -> ``runs.run_fit`` (best feasible reproduction) -> figures -> write.
 
-    The crank table (unless the fit may not be played and no ``--force``), the figures and
-    report.json are written as one result (``result_dir``).
+    The crank table (unless ``run.writable(--force)`` says no), the figures and report.json are
+    written as one result (``result_dir``).
     """
-    from capaman_opt.ground_motion.losses import processing_lines
-    from capaman_opt.io import export
     from capaman_opt.io.result_dir import result_dir
-    from capaman_opt.quake import fit as quake_fit
     from capaman_opt.quake import runs
     from capaman_opt.quake.fit.kernel import allow_background_compile
 
@@ -297,15 +240,28 @@ def run_fit(args: argparse.Namespace) -> int:
         run = runs.run_fit(job, progress=fp.window, iterations=fp.iteration, notify=fp.notify)
     finally:
         line.close()
-    res, target, report = run.result, run.target, run.report
-    ev = res.evaluation
-    report["elapsed_s"] = time.perf_counter() - t_start
+    elapsed = time.perf_counter() - t_start
     d = out_dir(args.out, f"{job.name}_fit" if not args.out else job.name)
-    title = f"{job.name} fit: L = {target.length_scale:.4g}, T = {target.time_scale:.4g}"
-    periods = quake_fit.spectrum_periods(res, target)
+    images = _fit_figures(job, run)
+    run.complete(elapsed, list(images), args.force)
+    with result_dir(d) as staged:
+        if run.writable(args.force):
+            _write_table(staged / "crank_table.csv", run.table, run.table_t_record)
+        _save(staged, images)
+        _write_report(staged / "report.json", run.report)
+    print("\n".join(run.lines(job.name, d)))
+    return run.exit_code
+
+
+def _fit_figures(job: runs.QuakeJob, run: runs.FitRun) -> dict[str, bytes]:
+    """The fit's figures as PNG bytes, in the order of ``FIT_FIGURES``."""
     from capaman_opt.plots import peer as peer_plots
     from capaman_opt.plots import quake as quake_plots
+    from capaman_opt.quake import fit as quake_fit
 
+    res, target, ev = run.result, run.target, run.result.evaluation
+    title = f"{job.name} fit: L = {target.length_scale:.4g}, T = {target.time_scale:.4g}"
+    periods = quake_fit.spectrum_periods(res, target)
     images = _draw({
         "torque_speed.png": lambda: quake_plots.torque_speed_ev(ev, res.checks, job.limits, target, title),
         "tracking.png": lambda: quake_plots.tracking(target, ev, None, [], title),
@@ -313,56 +269,4 @@ def run_fit(args: argparse.Namespace) -> int:
         "spectra.png": lambda: quake_plots.spectra(target, ev, periods, title),
         **peer_plots.figures(target, job.peer, title),
     })  # fmt: skip
-    why = _fit_unfit(res, report)
-    with result_dir(d) as staged:
-        table = _fit_table(staged, run, why, args.force)
-        figs = _save(staged, {k: images[k] for k in FIT_FIGURES if k in images})
-        report["files"] = ["report.json", *table, *figs]
-        report["versions"] = export.versions()
-        export.write_json(staged / "report.json", report)
-    print(f"{job.name}: fit {res.status} ({'optimal' if res.optimal else 'not optimal'}): {res.message}")
-    for ax, fd in (res.fidelity or {}).items():
-        rel = fd.get("rms_error_rel")
-        print(
-            f"  {ax}: PGA ratio {_fmt(fd.get('pga_ratio'))}, RMS error {_fmt(fd.get('rms_error'), 'm/s^2')} "
-            f"({_fmt(100 * rel if rel is not None else None)} %), correlation {_fmt(fd.get('correlation'))}"
-        )
-    for v in report["verdict"]:
-        print(f"  - {v}")
-    print(f"  checked: {_checked(res.checks)}")
-    for ln in processing_lines(report):
-        print(ln)
-    if why and table:
-        print(f"  --force: wrote crank_table.csv although {why} (report.json crank_table.forced = true)")
-    elif why:
-        print(f"  no crank table written: {why}; --force writes it anyway, marked in report.json")
-    print(f"  wrote {d}/: {', '.join(report['files'])}")
-    return 0 if res.optimal and report["within_limits"] else 3
-
-
-def _fit_table(d: Path, run: runs.FitRun, why: str, force: bool) -> list[str]:
-    """Write the fit's crank table into ``d`` (the result's staging folder) unless ``why`` (and no
-    ``force``). Returns the file written (or none) and says so in the report's ``crank_table``."""
-    from capaman_opt.io import export
-
-    table = ["crank_table.csv"] if not why or force else []
-    if table:
-        cols = export.trajectory_columns(run.table)
-        cols["t_record_s"] = run.table_t_record
-        export.write_csv(d / "crank_table.csv", cols, blank_nan=("t_record_s",))
-    run.report["crank_table"].update({"written": bool(table), "not_written_because": why or None})
-    if why and table:
-        run.report["crank_table"]["forced"] = True
-    return table
-
-
-def _fit_unfit(res: Any, report: dict) -> str:
-    """Why the fit's table must not be played as it is ("" when it may): not converged, or a limit broken."""
-    why = []
-    if not res.optimal:
-        why.append(f"the fit did not converge ({res.status})")
-    if not report["within_limits"]:
-        why.append("the fitted motion breaks a limit")
-    elif not report["crank_table"].get("within_limits", True):
-        why.append(f"the table at {report['crank_table']['rate_hz']:g} Hz breaks a limit")
-    return " and ".join(why)
+    return {k: images[k] for k in FIT_FIGURES if k in images}

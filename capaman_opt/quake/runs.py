@@ -6,12 +6,16 @@ compute everything the CLI writes (report dictionaries included), without touchi
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from capaman_opt.limits import LimitCheck, Limits, evaluation_margins
+from capaman_opt.ground_motion.losses import processing_lines
+from capaman_opt.limits import LimitCheck, Limits, checked_summary, evaluation_margins
 from capaman_opt.limits import check as check_limits
 from capaman_opt.model.model import Evaluation, Model
 from capaman_opt.nlp import Progress
@@ -123,6 +127,26 @@ class CheckRun:
     check: QuakeCheck
     table: QuakeCheck | None
 
+    @property
+    def table_written(self) -> bool:
+        """Whether the crank table is written: only when the record is feasible, on the export grid too."""
+        return bool(self.report["feasible"]) and self.table is not None
+
+    @property
+    def exit_code(self) -> int:
+        """0 feasible, 3 not."""
+        return 0 if self.report["feasible"] else 3
+
+    def complete(self, elapsed_s: float, figures: list[str], rate_hz: float) -> None:
+        """Complete the report with the run's time, the crank table's entry and the files written."""
+        self.report["elapsed_s"] = elapsed_s
+        self.report["crank_table"] = table_report(self.table, rate_hz) if self.table_written else None
+        self.report["files"] = ["report.json", *figures, *(["crank_table.csv"] if self.table_written else [])]
+
+    def lines(self, name: str, d: Path) -> list[str]:
+        """The summary printed on stdout (verdict, ``checked:``, the limits' table, the searches, the files)."""
+        return check_lines(name, self.report, d, checked_summary(self.check.checks))
+
 
 def run_check(job: QuakeJob, progress: Progress | None = None) -> CheckRun:
     """Check the record at the job's scales, the exported table's grid again, and search the scales.
@@ -212,6 +236,52 @@ class FitRun:
     table_checks: list[LimitCheck]
     table_t_record: np.ndarray
 
+    @property
+    def why_not(self) -> str:
+        """Why the fit's table must not be played as it is ("" when it may): not converged, or a limit broken."""
+        res, report, why = self.result, self.report, []
+        if not res.optimal:
+            why.append(f"the fit did not converge ({res.status})")
+        if not report["within_limits"]:
+            why.append("the fitted motion breaks a limit")
+        elif not report["crank_table"].get("within_limits", True):
+            why.append(f"the table at {report['crank_table']['rate_hz']:g} Hz breaks a limit")
+        return " and ".join(why)
+
+    def writable(self, force: bool) -> bool:
+        """Whether the crank table is written: when it may be played, or when ``force``d."""
+        return not self.why_not or force
+
+    @property
+    def exit_code(self) -> int:
+        """0 when the fit converged within every limit, 3 otherwise."""
+        return 0 if self.result.optimal and self.report["within_limits"] else 3
+
+    def complete(self, elapsed_s: float, figures: list[str], force: bool) -> None:
+        """Complete the report: the run's time, whether (and why not) the table is written, the files."""
+        why, table = self.why_not, self.writable(force)
+        self.report["elapsed_s"] = elapsed_s
+        self.report["crank_table"].update({"written": table, "not_written_because": why or None})
+        if why and table:
+            self.report["crank_table"]["forced"] = True
+        self.report["files"] = ["report.json", *(["crank_table.csv"] if table else []), *figures]
+
+    def lines(self, name: str, d: Path) -> list[str]:
+        """The summary printed on stdout (status, fidelity, verdict, ``checked:``, the table's fate, the files)."""
+        res, report, why = self.result, self.report, self.why_not
+        out = [f"{name}: fit {res.status} ({'optimal' if res.optimal else 'not optimal'}): {res.message}"]
+        for ax, fd in (res.fidelity or {}).items():
+            rel = fd.get("rms_error_rel")
+            out.append(f"  {ax}: PGA ratio {_fmt(fd.get('pga_ratio'))}, RMS error {_fmt(fd.get('rms_error'), 'm/s^2')} "
+                       f"({_fmt(100 * rel if rel is not None else None)} %), correlation {_fmt(fd.get('correlation'))}")
+        out += [f"  - {v}" for v in report["verdict"]]
+        out += [f"  checked: {checked_summary(res.checks)}", *processing_lines(report)]
+        if why and report["crank_table"]["written"]:
+            out.append(f"  --force: wrote crank_table.csv although {why} (report.json crank_table.forced = true)")
+        elif why:
+            out.append(f"  no crank table written: {why}; --force writes it anyway, marked in report.json")
+        return [*out, f"  wrote {d}/: {', '.join(report['files'])}"]
+
 
 def ramp_rows_within(ev: Evaluation, limits: Limits, t_record: np.ndarray) -> bool:
     """Every limit holds (within the checks' tolerance) on the rows of ``ev`` with no record time (the ramp)."""
@@ -275,3 +345,55 @@ def run_fit(
     if report["ramp"].get("added"):
         report["ramp"] = {**report["ramp"], "table_within_limits": ramp_rows_within(ev_x, job.limits, t_rec_x)}
     return FitRun(report, target, res, ev_x, checks_x, t_rec_x)
+
+
+def _fmt(v: Any, unit: str = "") -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, float) and not math.isfinite(v):
+        return "inf"
+    u = f" {unit}" if unit else ""
+    return f"{v:.4g}{u}"
+
+
+def _margin_words(rel: float | None) -> str:
+    if rel is None or not math.isfinite(rel):
+        return "-"
+    return "ample" if rel >= 100 else (f"{rel * 100:.3g} %" if rel > -100 else f"{rel * 100:.2e} %")
+
+
+def _limit_rows(r: dict) -> list[str]:
+    """The check's table of limits: peak, limit, margin and when, the violated ones marked."""
+    out = [f"  {'limit':<13}{'crank':>6}{'peak':>14}{'limit':>14}{'margin':>13}{'t (s)':>10}{'record t (s)':>14}"]
+    for name, e in r["limits"].items():
+        if not e.get("checked"):
+            continue
+        out.append(
+            f"  {name:<13}{e['crank'] if e['crank'] else '-':>6}{_fmt(e['peak'], e['unit']):>14}"
+            f"{_fmt(e['limit'], e['unit']):>14}{_margin_words(e.get('margin_rel')):>13}{_fmt(e['t_s']):>10}"
+            f"{_fmt(e['t_record_s']):>14}{'' if e['ok'] else '  VIOLATED'}"
+        )
+    return out
+
+
+def check_lines(name: str, r: dict, d: Path, checked: str | None = None) -> list[str]:
+    """The lines ``quake check`` prints of its report ``r`` (written into ``d``)."""
+    sim, h, p = r["similitude"], r["home"], r["parasitic_rotation"]
+    axes = ", ".join(f"{a} <- {c}" for a, c in r["axes"].items())
+    word = "FEASIBLE" if r["feasible"] else "NOT FEASIBLE"
+    out = [
+        f"{name}: {word} at length scale {sim['length_scale']:.4g}, time scale {sim['time_scale']:.4g} "
+        f"({axes}; {r['target']['samples']} samples, {r['target']['duration_s']:.4g} s of table time)",
+        f"  home: alpha = {h['alpha_deg'][0]:.2f}, {h['alpha_deg'][1]:.2f}, {h['alpha_deg'][2]:.2f} deg ({h['how']}), "
+        f"z = {h['pose']['z_m'] * 1e3:.2f} mm, theta = {h['pose']['theta_deg']:.2f} deg",
+        *(f"  - {v}" for v in r["verdict"]),
+        *([f"  checked: {checked}"] if checked is not None else []),
+        *_limit_rows(r),
+        "  parasitic rotation (from home): "
+        + "; ".join(f"{k[:-4]} peak {_fmt(v['peak'], 'deg')}, RMS {_fmt(v['rms'], 'deg')}" for k, v in p.items()),
+        *processing_lines(r),
+    ]
+    for k, label in (("max_length_scale", "max length scale"), ("min_time_scale", "min time scale")):
+        why = r.get(f"{k}_reason")
+        out.append(f"  {label}: {_fmt(r.get(k))}" + (f" ({why})" if why else ""))
+    return [*out, f"  wrote {d}/: {', '.join(r['files'])}"]
