@@ -16,20 +16,17 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-import numpy as np
-
 from capaman_opt.errors import InfeasibleError, InputError
 from capaman_opt.io import export, playback_problem, problem_file
 from capaman_opt.io.result_dir import result_dir
 from capaman_opt.limits import Limits
 from capaman_opt.model.model import Model
 from capaman_opt.playback import CrankTable, PlaybackResult, PlaybackSettings, play
-from capaman_opt.playback.run import table_from_motion
+from capaman_opt.playback.run import played_columns, table_from_motion
 
 from . import out_dir
 
 _GENERIC_STEMS = ("trajectory", "crank_table", "played")
-_MAX_SPANS = 200  # saturated spans listed in playback.json (their total time is always exact)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -135,112 +132,31 @@ def run(args: argparse.Namespace) -> int:
         line.close()
     name = _name(args, problem)
     d = out_dir(args.out, f"playback_{name}")
+    rec = res.to_dict(table, problem.to_dict() if problem is not None else None, other)
+    files = _write(d, name, res, other, table.source, rec | {"versions": export.versions(), "limits_from": limits_from})
+    print("\n".join(res.lines(name, other)))
+    for msg in res.warnings:
+        print(f"  warning: {msg}", file=sys.stderr)
+    for msg in res.message:
+        print(f"  {msg}", file=sys.stderr)
+    print(f"  wrote {d}/: {', '.join(files)}")
+    if not res.ok:
+        raise InfeasibleError(res.failure)
+    return 0
+
+
+def _write(d: Path, name: str, res: PlaybackResult, other: PlaybackResult | None, source: str, rec: dict) -> list[str]:
+    """playback.png (feedforward.png), played.csv and playback.json as one result; returns the files' names."""
     from capaman_opt.plots import playback as plots
 
     files = ["playback.json", "played.csv", "playback.png"]
     with result_dir(d) as staged:  # a failure part way leaves DIR's previous result as it was
-        export.save_figure(staged / "playback.png",
-                           lambda: plots.playback_figure(res, f"{name}: playback of {table.source}"))  # fmt: skip
+        export.save_figure(staged / "playback.png", lambda: plots.playback_figure(res, f"{name}: playback of {source}"))
         if other is not None:
             on, off = (res, other) if res.settings.feedforward else (other, res)
             export.save_figure(staged / "feedforward.png",
                                lambda: plots.feedforward_figure(on, off, f"{name}: feed-forward"))  # fmt: skip
             files.append("feedforward.png")
         export.write_csv(staged / "played.csv", played_columns(res), blank_nan=("t_record_s",))
-        export.write_json(staged / "playback.json", record(res, table, problem, other) | {"limits_from": limits_from})
-    _print(name, res, other, d, files)
-    if not res.ok:
-        more = len(res.message) - 1
-        raise InfeasibleError(
-            res.message[0] + (f" (and {more} more findings above and in playback.json)" if more else "")
-        )
-    return 0
-
-
-def played_columns(res: PlaybackResult) -> dict[str, np.ndarray]:
-    """The simulate columns of the played motion (its torques: the plant's inverse dynamics), then per crank
-    the reference angle, the error, the commanded, applied and feed-forward torques, the saturation flag, and
-    ``t_record_s`` for earthquake tables."""
-    cols = export.trajectory_columns(res.played)
-    deg = np.degrees
-    for k in range(3):
-        cols[f"alpha_ref{k + 1}_deg"] = deg(res.reference.alpha[:, k])
-    for k in range(3):
-        cols[f"err{k + 1}_deg"] = deg(res.error[:, k])
-    for name, arr in (("tau_cmd", res.record.u), ("tau_applied", res.record.u_applied), ("tau_ff", res.tau_ff)):
-        for k in range(3):
-            cols[f"{name}{k + 1}_Nm"] = arr[:, k]
-    for k in range(3):
-        cols[f"saturated{k + 1}"] = res.record.saturated[:, k].astype(float)
-    if res.t_record is not None:
-        cols["t_record_s"] = res.t_record
-    return cols
-
-
-def _summary(res: PlaybackResult) -> dict:
-    m = dict(res.metrics)
-    spans = m.pop("saturated_spans_s")
-    m["saturated_spans_s"] = spans[:_MAX_SPANS]
-    if len(spans) > _MAX_SPANS:
-        m["saturated_spans_listed"] = f"the first {_MAX_SPANS} of {len(spans)}"
-    return m
-
-
-def record(
-    res: PlaybackResult, table: CrankTable, problem: problem_file.Problem | None, other: PlaybackResult | None
-) -> dict:
-    """The JSON record of a playback: figures, settings as parsed and as used, limits, versions."""
-    st = res.settings
-    gains_from = "given" if st.gains_given else f"bandwidth_hz = {st.bandwidth_hz:g}"
-    out = {
-        "status": res.status,
-        "ok": res.ok,
-        "findings": res.message,
-        "warnings": res.warnings,
-        "table": {"file": table.source, "rows": int(table.t.size), "duration_s": float(table.t[-1] - table.t[0]),
-                  "kind": "quake" if table.is_quake else "crank", "torque_column": table.tau is not None},
-        "feedforward": st.feedforward,
-        **_summary(res),
-        "max_error_deg": st.max_error_deg,
-        "settings": st.to_dict(),
-        "gains_used": res.gains.to_dict() | {"from": gains_from},
-        "linear_loop": {"spectral_radius": res.linear.spectral_radius,
-                        "alpha_deg": np.degrees(res.reference.alpha[0]).tolist(),
-                        "effective_inertia_kgm2": np.diag(res.linear.M0).tolist()},
-        "limits": [c.to_dict() for c in res.checks],
-        "within_limits": all(c.ok for c in res.checks),
-        "table_check": res.table_check,
-        "stats": res.stats,
-        "problem": problem.to_dict() if problem is not None else None,
-        "versions": export.versions(),
-    }  # fmt: skip
-    if res.quake is not None:
-        out["quake"] = res.quake
-    if other is not None:
-        out["feedforward_comparison"] = {
-            "feedforward": other.settings.feedforward, "status": other.status, **_summary(other),
-        }  # fmt: skip
-    return out
-
-
-def _print(name: str, res: PlaybackResult, other: PlaybackResult | None, d: Path, files: list[str]) -> None:
-    st = res.settings
-    for r in (res, other):
-        if r is None:
-            continue
-        m = r.metrics
-        print(
-            f"{name}: feed-forward {'on' if r.settings.feedforward else 'off'}, T_s = {st.servo_period_s * 1e3:g} ms: "
-            f"peak error {m['peak_error_deg']:.4g} deg, RMS {m['rms_error_deg']:.4g} deg, platform "
-            f"{m['pose_error']['position_mm']['peak']:.4g} mm; saturated {m['saturated_s']:.4g} s"
-        )
-    if res.quake is not None:
-        for ax, f in res.quake.get("axes", {}).items():
-            sr = f["spectrum_ratio"]
-            print(f"  {ax}: PGA ratio {f['pga_ratio']:.4f}, correlation {f['correlation']:.5f}, Sa ratio "
-                  f"{sr['ratio_mean']:.4f} ({sr['ratio_min']:.4f} .. {sr['ratio_max']:.4f})")  # fmt: skip
-    for msg in res.warnings:
-        print(f"  warning: {msg}", file=sys.stderr)
-    for msg in res.message:
-        print(f"  {msg}", file=sys.stderr)
-    print(f"  wrote {d}/: {', '.join(files)}")
+        export.write_json(staged / "playback.json", rec)
+    return files

@@ -32,6 +32,7 @@ from capaman_opt.quake.fit.settings import FitSettings
 NO_LIMIT = 1e30  # N m: "no saturation" inside the loop Function
 QUAKE_AXES = ("x", "y", "z")
 QUAKE_PERIODS_S = FitSettings.periods_s  # the response-spectrum band quake fit reports over (record time)
+MAX_SPANS = 200  # saturated spans listed in playback.json
 _AXIS_SHARE = 0.1  # an axis enters the quake comparison when its target PGA is >= 10 % of the largest
 
 
@@ -116,6 +117,91 @@ class PlaybackResult:
     def ok(self) -> bool:
         """True when the played motion kept every limit, the error bound and did not diverge."""
         return self.status == "ok"
+
+    @property
+    def failure(self) -> str:
+        """The error of a playback that failed ("" when ``ok``): the first finding, and how many more."""
+        if self.ok:
+            return ""
+        more = len(self.message) - 1
+        return self.message[0] + (f" (and {more} more findings above and in playback.json)" if more else "")
+
+    def summary(self) -> dict:
+        """The metrics, the saturated spans listed up to ``MAX_SPANS`` (their total time is always exact)."""
+        m = dict(self.metrics)
+        spans = m.pop("saturated_spans_s")
+        m["saturated_spans_s"] = spans[:MAX_SPANS]
+        if len(spans) > MAX_SPANS:
+            m["saturated_spans_listed"] = f"the first {MAX_SPANS} of {len(spans)}"
+        return m
+
+    def to_dict(self, table: CrankTable, problem: dict | None = None, other: PlaybackResult | None = None) -> dict:
+        """The record of playback.json (versions added by the writer): figures, settings as parsed and as
+        used, limits; ``other`` is the playback with the opposite feed-forward, when compared."""
+        st = self.settings
+        gains_from = "given" if st.gains_given else f"bandwidth_hz = {st.bandwidth_hz:g}"
+        out = {
+            "status": self.status, "ok": self.ok, "findings": self.message, "warnings": self.warnings,
+            "table": {"file": table.source, "rows": int(table.t.size), "duration_s": float(table.t[-1] - table.t[0]),
+                      "kind": "quake" if table.is_quake else "crank", "torque_column": table.tau is not None},
+            "feedforward": st.feedforward,
+            **self.summary(),
+            "max_error_deg": st.max_error_deg,
+            "settings": st.to_dict(),
+            "gains_used": self.gains.to_dict() | {"from": gains_from},
+            "linear_loop": {"spectral_radius": self.linear.spectral_radius,
+                            "alpha_deg": np.degrees(self.reference.alpha[0]).tolist(),
+                            "effective_inertia_kgm2": np.diag(self.linear.M0).tolist()},
+            "limits": [c.to_dict() for c in self.checks],
+            "within_limits": all(c.ok for c in self.checks),
+            "table_check": self.table_check, "stats": self.stats, "problem": problem,
+        }  # fmt: skip
+        if self.quake is not None:
+            out["quake"] = self.quake
+        if other is not None:
+            out["feedforward_comparison"] = {
+                "feedforward": other.settings.feedforward, "status": other.status, **other.summary(),
+            }  # fmt: skip
+        return out
+
+    def lines(self, name: str, other: PlaybackResult | None = None) -> list[str]:
+        """The summary printed on stdout: the tracking of each playback, the quake fidelity per axis."""
+        out = []
+        for r in (self, other) if other is not None else (self,):
+            m = r.metrics
+            out.append(
+                f"{name}: feed-forward {'on' if r.settings.feedforward else 'off'}, "
+                f"T_s = {self.settings.servo_period_s * 1e3:g} ms: peak error {m['peak_error_deg']:.4g} deg, RMS "
+                f"{m['rms_error_deg']:.4g} deg, platform {m['pose_error']['position_mm']['peak']:.4g} mm; saturated "
+                f"{m['saturated_s']:.4g} s"
+            )
+        for ax, f in (self.quake or {}).get("axes", {}).items():
+            sr = f["spectrum_ratio"]
+            out.append(f"  {ax}: PGA ratio {f['pga_ratio']:.4f}, correlation {f['correlation']:.5f}, Sa ratio "
+                       f"{sr['ratio_mean']:.4f} ({sr['ratio_min']:.4f} .. {sr['ratio_max']:.4f})")  # fmt: skip
+        return out
+
+
+def played_columns(res: PlaybackResult) -> dict[str, np.ndarray]:
+    """The simulate columns of the played motion (its torques: the plant's inverse dynamics), then per crank
+    the reference angle, the error, the commanded, applied and feed-forward torques, the saturation flag, and
+    ``t_record_s`` for earthquake tables."""
+    from capaman_opt.io.export import trajectory_columns
+
+    cols = trajectory_columns(res.played)
+    deg = np.degrees
+    for k in range(3):
+        cols[f"alpha_ref{k + 1}_deg"] = deg(res.reference.alpha[:, k])
+    for k in range(3):
+        cols[f"err{k + 1}_deg"] = deg(res.error[:, k])
+    for name, arr in (("tau_cmd", res.record.u), ("tau_applied", res.record.u_applied), ("tau_ff", res.tau_ff)):
+        for k in range(3):
+            cols[f"{name}{k + 1}_Nm"] = arr[:, k]
+    for k in range(3):
+        cols[f"saturated{k + 1}"] = res.record.saturated[:, k].astype(float)
+    if res.t_record is not None:
+        cols["t_record_s"] = res.t_record
+    return cols
 
 
 def table_from_motion(motion: MotionLaw, model: Model, rate_hz: float, source: str = "[motion]") -> CrankTable:

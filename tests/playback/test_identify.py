@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 
 from capaman_opt.cli import main
-from capaman_opt.commands.playback import played_columns
 from capaman_opt.io import export, playback_problem, problem_file
 from capaman_opt.limits import Limits
 from capaman_opt.model.dynamics import barycentric_vector
@@ -22,7 +21,7 @@ from capaman_opt.motion import Trajectory
 from capaman_opt.playback import identify as idf
 from capaman_opt.playback.drives import Friction, PlaybackSettings, plant_parameters
 from capaman_opt.playback.excitation import ExcitationSpec, optimise_excitation
-from capaman_opt.playback.run import CrankTable, play
+from capaman_opt.playback.run import CrankTable, play, played_columns
 
 DEG = math.pi / 180
 PAYLOAD = Payload(0.8, (0.01, -0.005, 0.02), ((0.002, 0.0, 0.0), (0.0, 0.0025, 0.0), (0.0, 0.0, 0.003)))
