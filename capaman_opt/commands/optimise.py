@@ -33,7 +33,6 @@ from capaman_opt.io import excitation_problem, export, problem_file
 from capaman_opt.io.result_dir import result_dir
 from capaman_opt.io.timing_problem import from_problem
 from capaman_opt.plots import png_bytes
-from capaman_opt.timing import OBJECTIVE_UNITS as UNITS
 
 from . import out_dir
 
@@ -57,44 +56,6 @@ def limit_table(checks: list) -> list[str]:
             f"{100 * c.margin_rel:>8.3g}% {c.t_s:>9.4g}" + ("" if c.ok else "  <- exceeded")
         )
     return rows
-
-
-def solver_words(stats: dict) -> str:
-    """How the final solve went: IPOPT's iterations, or the reachability pass (with its interior point)."""
-    t = stats.get("solve_s", 0)
-    if stats.get("solver", "IPOPT") == "IPOPT":
-        return f"{stats.get('iterations')} IPOPT iterations in {t:.3g} s"
-    return f"{stats.get('solver')} and {stats.get('iterations')} interior-point iterations in {1e3 * t:.3g} ms"
-
-
-def no_schedule_words(res: timing.TimingResult) -> str:
-    """Why a result has no schedule to write: the least feasible duration and what binds there, else its message."""
-    if res.min_duration is None or "least_time_binding" not in res.stats:
-        return f"there is no schedule to write ({res.message})"
-    limits = [w.split(" at the limit")[0] for w in res.stats["least_time_binding"]]
-    at = f"; at that duration {', '.join(limits)} {'bind' if len(limits) > 1 else 'binds'}" if limits else ""
-    return f"there is no schedule to write: the least feasible duration is {res.min_duration:.6g} s{at}"
-
-
-def record(problem: problem_file.Problem, res: timing.TimingResult, rate_hz: float, samples: int | None) -> dict:
-    """The JSON record of a timing result."""
-    d = res.to_dict()
-    unit = UNITS[res.objective]
-    ini = d.get("initial")
-    reduction = None
-    if ini and res.objective_value is not None and ini["objective_value"]:
-        reduction = 100 * (1 - res.objective_value / ini["objective_value"])
-    d["objective"] = {
-        "kind": res.objective,
-        "value": res.objective_value,
-        "unit": unit,
-        "initial_value": ini["objective_value"] if ini else None,
-        "reduction_vs_initial_percent": reduction,
-    }
-    d["problem"] = problem.to_dict()
-    d["crank_table"] = None if samples is None else {"file": "crank_table.csv", "rate_hz": rate_hz, "rows": samples}
-    d["versions"] = export.versions()
-    return d
 
 
 def render_figures(res: timing.TimingResult, limits: Any, label: str) -> dict[str, bytes]:
@@ -123,38 +84,25 @@ def run(args: argparse.Namespace) -> int:
         print(f"{name}: limits on the dense resampling ({res.evaluation.traj.n} samples):")
         print("\n".join(limit_table(res.checks)))
     d = out_dir(args.out, name)
-    write = res.schedule is not None and (res.optimal or args.force)
-    if write:
+    if res.writable(args.force):
         label = f"{name}: {res.objective}" + ("" if res.optimal else " (NOT OPTIMAL)")
         rate = problem.export.rate_hz
         ev = tp.model.evaluate(res.sample_rate(rate))
         images = render_figures(res, tp.limits, label)
+        rec = res.to_record(problem.to_dict(), rate, ev.traj.n) | {"versions": export.versions()}
         with result_dir(d) as staged:  # the table, its record and the figures: one result
             for fname, png in images.items():
                 export.write_bytes(staged / fname, png)
             export.write_csv(staged / "crank_table.csv", export.trajectory_columns(ev))
-            export.write_json(staged / "crank_table.json", record(problem, res, rate, ev.traj.n))
+            export.write_json(staged / "crank_table.json", rec)
     if res.optimal:
-        unit = f" {UNITS[res.objective]}" if UNITS[res.objective] else ""
-        ini = res.initial
-        cmp = ""
-        if ini is not None and ini.objective_value:
-            cmp = (
-                f" (initial, {ini.label}: {ini.objective_value:.6g}{unit}, "
-                f"{100 * (res.objective_value / ini.objective_value - 1):+.2f} %)"
-            )
-        print(f"{name}: {res.objective} = {res.objective_value:.6g}{unit}{cmp}; duration {res.duration:.6g} s; "
-              + solver_words(res.stats))  # fmt: skip
-        if res.binding:
-            print("  binding: " + "; ".join(res.binding))
+        print("\n".join(res.lines(name)))
         print(f"  wrote {d / 'crank_table.csv'}, crank_table.json, timing.png, phase_plane.png")
         return 0
-    if write:
+    if res.writable(args.force):
         print(f'  --force: wrote {d / "crank_table.csv"} and crank_table.json marked "optimal": false')
-    elif res.schedule is None:
-        print(f"  no crank table written{', even with --force' if args.force else ''}: " + no_schedule_words(res))
     else:
-        print("  no crank table written (use --force to write it anyway)")
+        print("  " + res.why_not(args.force))
     err = InfeasibleError if res.status is timing.Status.INFEASIBLE else SolverError
     raise err(res.message)
 
@@ -174,19 +122,7 @@ def run_excitation(args: argparse.Namespace, problem: problem_file.Problem) -> i
     print(f"{name}: limits on the dense resampling ({res.evaluation.traj.n} samples):")
     print("\n".join(limit_table(res.checks)))
     d = out_dir(args.out, name)
-    rec = {
-        "objective": {"kind": "excitation", "value": res.condition_number, "unit": "",
-                      "meaning": "condition number of the identification regressor on the table's samples, "
-                      "columns scaled to unit Euclidean norm (capaman-opt identify's)",
-                      "nlp": "max log det of the column-scaled information matrix (IPOPT)"},
-        "motion": res.motion.to_dict() | {"law": "finite Fourier series per crank (Swevers et al. 1997), "
-                                          "starts and ends at rest", "periods": spec.periods},
-        "optimal": True, "duration_s": res.evaluation.traj.duration,
-        "limits": [c.to_dict() for c in res.checks], "within_limits": res.ok,
-        "starts": res.starts, "stats": res.stats, "settings": spec.__dict__,
-        "crank_table": {"file": "crank_table.csv", "rate_hz": rate, "rows": res.evaluation.traj.n},
-        "problem": problem.to_dict(), "versions": export.versions(),
-    }  # fmt: skip
+    rec = res.to_dict(spec, rate, problem.to_dict()) | {"versions": export.versions()}
     with result_dir(d) as staged:  # the table and its record: one result
         export.write_csv(staged / "crank_table.csv", export.trajectory_columns(res.evaluation))
         export.write_json(staged / "crank_table.json", rec)

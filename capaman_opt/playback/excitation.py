@@ -107,6 +107,23 @@ class ExcitationResult:
         """True when every limit holds on the dense grid."""
         return all(c.ok for c in self.checks)
 
+    def to_dict(self, spec: ExcitationSpec, rate_hz: float, problem: dict | None = None) -> dict:
+        """The record of crank_table.json (versions added by the writer): the objective, the motion, the
+        limits on the dense grid, the starts, the settings and the table's entry."""
+        n = self.evaluation.traj.n
+        return {
+            "objective": {"kind": "excitation", "value": self.condition_number, "unit": "",
+                          "meaning": "condition number of the identification regressor on the table's samples, "
+                          "columns scaled to unit Euclidean norm (capaman-opt identify's)",
+                          "nlp": "max log det of the column-scaled information matrix (IPOPT)"},
+            "motion": self.motion.to_dict() | {"law": "finite Fourier series per crank (Swevers et al. 1997), "
+                                               "starts and ends at rest", "periods": spec.periods},
+            "optimal": True, "duration_s": self.evaluation.traj.duration,
+            "limits": [c.to_dict() for c in self.checks], "within_limits": self.ok,
+            "starts": self.starts, "stats": self.stats, "settings": spec.__dict__,
+            "crank_table": {"file": "crank_table.csv", "rate_hz": rate_hz, "rows": n}, "problem": problem,
+        }  # fmt: skip
+
 
 def _basis(spec: ExcitationSpec, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(M, 1 + 2L) matrices E0, E1, E2 with alpha_k = E0 c_k (rates E1, accelerations E2), c_k = (q0, a, b)."""

@@ -104,15 +104,13 @@ def _active(sol, fam: str, peak: float) -> np.ndarray:
     return act
 
 
-def binding_words(sol, families: tuple[str, ...], place: Callable[[str, np.ndarray], str]) -> list[str]:
-    """The limits at their (tightened) bound, one line per family and crank.
+def _binding(sol, families: tuple[str, ...]) -> list[tuple[str, str, np.ndarray]]:
+    """(``"<limit> of crank k (<key>)"``, family, points) of each limit at its (tightened) bound.
 
-    ``place(family, points)`` gives the words for where (" at the limit for t = ...",
-    " in segments 1, 2", or ""); the second side of a limit (``_neg``) is left out when
-    the first was reported for that crank.
+    The second side of a limit (``_neg``) is left out when the first was reported for that crank.
     """
     rows = sol.nlp.rows
-    out: list[str] = []
+    out: list[tuple[str, str, np.ndarray]] = []
     reported: set[str] = set()  # "<limit> of crank k": one line each, whichever side binds first
     peak = float(np.max(np.abs(sol.g[rows.slice("torque")]))) if "torque" in rows else 1.0
     for fam in rows.families():
@@ -128,8 +126,22 @@ def binding_words(sol, families: tuple[str, ...], place: Callable[[str, np.ndarr
             if pts.size == 0 or label in reported:
                 continue
             reported.add(label)
-            out.append(f"{label} ({key}){place(fam, pts)}")
-    return out + duration_words(sol)
+            out.append((f"{label} ({key})", fam, pts))
+    return out
+
+
+def binding_limits(sol, families: tuple[str, ...]) -> list[str]:
+    """The names of the limits at their (tightened) bound, ``"<limit> of crank k (<key>)"`` (no duration)."""
+    return [name for name, _, _ in _binding(sol, families)]
+
+
+def binding_words(sol, families: tuple[str, ...], place: Callable[[str, np.ndarray], str]) -> list[str]:
+    """The limits at their (tightened) bound, one line per family and crank, then the duration bound.
+
+    ``place(family, points)`` gives the words for where (" at the limit for t = ...",
+    " in segments 1, 2", or "").
+    """
+    return [f"{name}{place(fam, pts)}" for name, fam, pts in _binding(sol, families)] + duration_words(sol)
 
 
 def duration_words(sol) -> list[str]:

@@ -17,7 +17,7 @@ from capaman_opt.errors import InputError
 from capaman_opt.limits import LimitCheck, describe_violation, violations
 from capaman_opt.model.model import Evaluation
 from capaman_opt.timing.coefficients import least_feasible_duration, max_feasible_b, path_coefficients
-from capaman_opt.timing.constraints import binding_words, failure_words
+from capaman_opt.timing.constraints import binding_limits, binding_words, failure_words
 from capaman_opt.timing.cubic_method import CubicMethod
 from capaman_opt.timing.method import Method, Solution
 from capaman_opt.timing.path_method import PathMethod
@@ -142,8 +142,8 @@ def _too_short(r: _Run, mt: Solution) -> TimingResult | None:
 
     There is then no schedule at all (nothing to write, even with ``--force``): the message
     says so with the least feasible duration and the limits that bind at it (``mt``, the
-    least-time solution; also ``stats["least_time_binding"]``), since those are what a shorter
-    duration would need relaxed.
+    least-time solution; also ``stats["least_time_binding"]``, and their names as data in
+    ``stats["least_time_binding_limits"]``), since those are what a shorter duration would need relaxed.
     """
     pb, t_min = r.pb, r.t_min
     key, value = ("duration_s", pb.duration) if pb.duration is not None else ("max_duration_s", pb.max_duration)
@@ -153,6 +153,7 @@ def _too_short(r: _Run, mt: Solution) -> TimingResult | None:
               if not w.startswith("duration")]  # fmt: skip
     because = f"; at that duration: {'; '.join(limits)}" if limits else ""
     r.extra["least_time_binding"] = limits
+    r.extra["least_time_binding_limits"] = binding_limits(mt, r.m.binding_families)
     return TimingResult(
         Status.INFEASIBLE,
         f"infeasible: [timing] {key} = {value:.6g} s is below the least feasible duration {t_min:.6g} s "

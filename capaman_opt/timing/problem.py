@@ -224,6 +224,24 @@ class TimingResult:
         """True when the solver converged and the dense check passed."""
         return self.status is Status.OPTIMAL
 
+    def writable(self, force: bool) -> bool:
+        """Whether the crank table may be written: a schedule that is optimal, or any schedule when ``force``d."""
+        return self.schedule is not None and (self.optimal or force)
+
+    def why_not(self, force: bool) -> str:
+        """Why no crank table is written ("" when one is): no schedule at all, or not optimal without ``force``."""
+        if self.writable(force):
+            return ""
+        if self.schedule is not None:
+            return "no crank table written (use --force to write it anyway)"
+        limits = self.stats.get("least_time_binding_limits")
+        even = ", even with --force" if force else ""
+        if self.min_duration is None or limits is None:
+            return f"no crank table written{even}: there is no schedule to write ({self.message})"
+        at = f"; at that duration {', '.join(limits)} {'bind' if len(limits) > 1 else 'binds'}" if limits else ""
+        return (f"no crank table written{even}: there is no schedule to write: the least feasible duration is "
+                f"{self.min_duration:.6g} s{at}")  # fmt: skip
+
     def sample(self, t: np.ndarray) -> Trajectory:
         """The optimal crank motion at times t (s); raises InputError when there is none."""
         if self.schedule is None:
@@ -248,6 +266,37 @@ class TimingResult:
         for d in derivs:
             d[hold] = 0.0
         return Trajectory(t, tr.alpha, *derivs)
+
+    def to_record(self, problem: dict, rate_hz: float, samples: int | None) -> dict:
+        """The record of crank_table.json (versions added by the writer): ``to_dict``, the objective with
+        its unit and its reduction against the initial timing, the problem as parsed, the table's entry."""
+        d = self.to_dict()
+        ini = d.get("initial")
+        reduction = None
+        if ini and self.objective_value is not None and ini["objective_value"]:
+            reduction = 100 * (1 - self.objective_value / ini["objective_value"])
+        d["objective"] = {
+            "kind": self.objective, "value": self.objective_value, "unit": OBJECTIVE_UNITS[self.objective],
+            "initial_value": ini["objective_value"] if ini else None, "reduction_vs_initial_percent": reduction,
+        }  # fmt: skip
+        d["problem"] = problem
+        d["crank_table"] = None if samples is None else {"file": "crank_table.csv", "rate_hz": rate_hz, "rows": samples}
+        return d
+
+    def lines(self, name: str) -> list[str]:
+        """The summary of an optimal result: the objective against the initial timing, the solve, what binds."""
+        unit = f" {OBJECTIVE_UNITS[self.objective]}" if OBJECTIVE_UNITS[self.objective] else ""
+        ini, st, cmp = self.initial, self.stats, ""
+        if ini is not None and ini.objective_value:
+            cmp = (f" (initial, {ini.label}: {ini.objective_value:.6g}{unit}, "
+                   f"{100 * (self.objective_value / ini.objective_value - 1):+.2f} %)")  # fmt: skip
+        t = st.get("solve_s", 0)
+        # the final solve: IPOPT's iterations, or the reachability pass (with its interior point)
+        how = (f"{st.get('iterations')} IPOPT iterations in {t:.3g} s" if st.get("solver", "IPOPT") == "IPOPT"
+               else f"{st.get('solver')} and {st.get('iterations')} interior-point iterations in {1e3 * t:.3g} ms")
+        out = [f"{name}: {self.objective} = {self.objective_value:.6g}{unit}{cmp}; duration {self.duration:.6g} s; "
+               + how]
+        return out + (["  binding: " + "; ".join(self.binding)] if self.binding else [])
 
     def to_dict(self) -> dict:
         """JSON-friendly summary (no arrays)."""
