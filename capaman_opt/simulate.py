@@ -34,6 +34,13 @@ class Simulation:
     evaluation: Evaluation
     checks: list[LimitCheck]
 
+    def to_dict(self, problem: dict, rate_hz: float, peaks: dict) -> dict:
+        """The record of summary.json (versions added by the writer); ``peaks`` of every exported column."""
+        ev = self.evaluation
+        return {"problem": problem, "samples": ev.traj.n, "rate_hz": rate_hz, "duration_s": ev.traj.duration,
+                "peaks": peaks, "limits": [c.to_dict() for c in self.checks],
+                "within_limits": all(c.ok for c in self.checks)}  # fmt: skip
+
 
 def check_reachable(model: Model, motion: MotionLaw, limits: Limits | None) -> None:
     """Refuse a motion whose key angles (waypoints, table rows) are outside the reachable set.
