@@ -20,18 +20,17 @@ error).
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING, TextIO
+from typing import TYPE_CHECKING
 
 from . import out_dir
+from .progress import ProgressLine
 from .quake_options import add_record_options, option_values
 
 if TYPE_CHECKING:  # the survey's libraries (Dask, the catalogue, the record processing) load in ``run`` only,
     # so that ``quake check --help`` and every other quake verb's parser start without them
-    from capaman_opt.survey import engine as sv
     from capaman_opt.survey import run as survey
 
 FIGURES = ("survey_scale.png", "survey_demands.png", "survey_motor.png")
@@ -56,40 +55,6 @@ def add_parser(qs: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-# --------------------------------------------------------------------------- progress
-def _clock(s: float | None) -> str:
-    if s is None or not math.isfinite(s):
-        return "-"
-    s = int(round(s))
-    return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}" if s >= 3600 else f"{s // 60}:{s % 60:02d}"
-
-
-class ProgressLine:
-    """The survey's progress on stderr: one updating line on a terminal, else a plain line every 5 s and at the end."""
-
-    def __init__(self, stream: TextIO | None = None, every_s: float = 5.0) -> None:
-        # sys.stderr as it is now (a default argument would keep the one of import time)
-        self.stream, self.every, self.last = stream or sys.stderr, every_s, -math.inf
-        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
-        self.width = 0
-
-    def __call__(self, p: sv.Progress) -> None:
-        text = (
-            f"survey: {p.done}/{p.total} sets ({p.reused} reused), {p.errors} error{'s' if p.errors != 1 else ''}, "
-            f"{_clock(p.elapsed_s)} elapsed, ETA {_clock(p.eta_s)} [{p.last}]"
-        )
-        now = time.monotonic()
-        if self.tty:
-            self.stream.write("\r" + text.ljust(self.width))
-            self.width = len(text)
-            if p.done == p.total:
-                self.stream.write("\n")
-        elif now - self.last >= self.every or p.done == p.total:
-            self.stream.write(text + "\n")
-            self.last = now
-        self.stream.flush()
-
-
 def run(args: argparse.Namespace) -> int:
     """``quake survey``: parse -> ``survey.run`` (sets, rows reused or computed on Dask, the document) -> write."""
     from capaman_opt.io import survey_problem
@@ -102,7 +67,12 @@ def run(args: argparse.Namespace) -> int:
     sv = survey.prepare(inp)
     d = out_dir(args.out, sv.name)
     sv.attach(d)
-    survey.compute(sv, ProgressLine(), lambda text: print(text, file=sys.stderr))
+    line = ProgressLine(sys.stderr)
+    try:
+        survey.compute(sv, lambda p: line.show("survey", p.text(), final=p.done == p.total),
+                       lambda text: print(text, file=sys.stderr))  # fmt: skip
+    finally:
+        line.close()
     res = survey.finish(sv, t_start)
     _write(d, res)
     print("\n".join(res.lines(d)))

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import math
 import os
 import pickle
 import time
@@ -43,6 +44,21 @@ class Progress:
     elapsed_s: float
     eta_s: float | None
     last: str = ""
+
+    def text(self) -> str:
+        """One progress line: sets done, reused, errors, elapsed time, ETA, the last set."""
+        return (
+            f"survey: {self.done}/{self.total} sets ({self.reused} reused), {self.errors} "
+            f"error{'s' if self.errors != 1 else ''}, {_clock(self.elapsed_s)} elapsed, ETA {_clock(self.eta_s)} "
+            f"[{self.last}]"
+        )
+
+
+def _clock(s: float | None) -> str:
+    if s is None or not math.isfinite(s):
+        return "-"
+    s = int(round(s))
+    return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}" if s >= 3600 else f"{s // 60}:{s % 60:02d}"
 
 
 @contextlib.contextmanager
