@@ -65,6 +65,8 @@ def run(args: argparse.Namespace) -> int:
     inp = survey.SurveyInputs(list(args.records or []), args.catalogue, args.group, option_values(args), prob,
                               args.workers, args.scheduler)  # fmt: skip
     sv = survey.prepare(inp)
+    for text in survey.found_lines(sv):
+        print(text, file=sys.stderr)
     d = out_dir(args.out, sv.name)
     sv.attach(d)
     line = ProgressLine(sys.stderr)

@@ -93,3 +93,13 @@ def intensity(accel: ArrayLike, dt: float) -> Intensity:
         arias_intensity(accel, dt), significant_duration(accel, dt, 0.05, 0.75),
         significant_duration(accel, dt, 0.05, 0.95), cav(accel, dt),
     )  # fmt: skip
+
+
+def set_intensity(components: list[tuple[str, Intensity]]) -> dict[str, float] | None:
+    """The intensity of a record set as PEER lists it: each measure the larger of the horizontal components'
+    (``components``: (axis, Intensity) pairs, axis "x", "y" or "z"); a set without a horizontal component
+    takes its vertical's. None for no component."""
+    horizontal = [i for a, i in components if a in ("x", "y")] or [i for _, i in components]
+    if not horizontal:
+        return None
+    return {k: max(getattr(i, k) for i in horizontal) for k in ("arias_mps", "d5_75_s", "d5_95_s", "cav_mps")}

@@ -19,8 +19,11 @@ Catalogue CSV
     that is missing or unreadable becomes that set's error row.
 Record paths
     Files are taken as given (a missing one becomes an error row); folders give their
-    files whose names end in one of :data:`RECORD_SUFFIXES` (not recursive), globs
-    (``*``, ``?``, ``[``; ``**`` recursive) the matching files with those suffixes.
+    files (not recursive), zips every file inside them (read without extracting), globs
+    (``*``, ``?``, ``[``; ``**`` recursive) the matching files (:func:`expand`). Records are
+    the files whose names end in one of :data:`RECORD_SUFFIXES`; PEER's search report
+    (``_SearchResults.csv``) is the download's catalogue, its VT2/DT2 files companions of
+    the AT2 records; other files are named once and skipped.
 Resumption
     The **run key** hashes what decides every row's answer: the problem file's text, the
     options (scales, axes, units, rate, home, window, search), and the package version.
@@ -48,6 +51,7 @@ import math
 import os
 from collections import OrderedDict
 from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -56,7 +60,9 @@ from capaman_opt.io import archive
 from capaman_opt.io.export import atomic_open, write_json
 from capaman_opt.survey.sets import COLUMNS, Component, FileInfo, RecordSet, RunSpec
 
-RECORD_SUFFIXES = (".at2", ".vt2", ".dt2", ".v2", ".acc", ".csv")
+RECORD_SUFFIXES = (".at2", ".v2", ".acc", ".csv")
+COMPANION_SUFFIXES = (".vt2", ".dt2")  # PEER's velocity and displacement beside an AT2: never a row
+SEARCH_REPORT = "_searchresults.csv"  # PEER's search report beside a download
 _REQUIRED = ("set", "file", "axis")
 _AXES = ("x", "y", "z", "-")
 
@@ -151,29 +157,82 @@ def _check_set(sid: str, members: list[tuple[int, Component]], p: Path) -> Recor
 
 
 # --------------------------------------------------------------------------- record files
-def expand(paths: Sequence[str], base: Path | None = None) -> list[tuple[str, str]]:
-    """(absolute path, path as given) of the record files named by files, folders and globs, in order.
+@dataclass
+class Download:
+    """What a set of paths holds, as a user downloaded it (PEER folders and zips, record files).
+
+    Attributes
+    ----------
+    records : (path the worker opens, path as shown) of each record file: AT2, V2, CSV, ACC.
+    reports : (path, shown) of each PEER search report (``_SearchResults.csv``).
+    companions : PEER's velocity and displacement files (``.VT2``, ``.DT2``) found beside the
+        records: never a row (a DT2 feeds the check's comparison with PEER's displacement).
+    skipped : other files, as shown: named once, never a row.
+    """
+
+    records: list[tuple[str, str]] = field(default_factory=list)
+    reports: list[tuple[str, str]] = field(default_factory=list)
+    companions: list[str] = field(default_factory=list)
+    skipped: list[str] = field(default_factory=list)
+
+
+def _kind(name: str) -> str:
+    low = name.lower()
+    if low.endswith(SEARCH_REPORT):
+        return "report"
+    if low.endswith(COMPANION_SUFFIXES):
+        return "companion"
+    return "record" if low.endswith(RECORD_SUFFIXES) else "other"
+
+
+def expand(paths: Sequence[str], base: Path | None = None) -> Download:
+    """What files, folders, zips and globs hold, in order (:class:`Download`).
 
     Relative paths are relative to ``base`` (default: the current folder) and shown as given.
-    A file that does not exist is kept (its set becomes an error row); duplicates are dropped.
+    A folder gives its files (not recursive), a zip every file inside it (named
+    ``download.zip/member``, read without extracting), a glob the matching files. Files are
+    told apart by name: PEER's search report, its companions (VT2, DT2), records, and the rest
+    (skipped). A file named explicitly that does not exist is kept as a record (its set becomes
+    an error row); duplicates are dropped.
     """
     base = base or Path.cwd()
-    out: OrderedDict[str, str] = OrderedDict()
+    found: OrderedDict[str, tuple[str, bool]] = OrderedDict()  # full -> (shown, named explicitly)
     for raw in paths:
         full = Path(raw) if Path(raw).is_absolute() else base / raw
         shown = raw if base == Path.cwd() or Path(raw).is_absolute() else str(Path(os.path.relpath(full)))
         if any(ch in raw for ch in "*?["):
-            found = sorted(glob.glob(str(full), recursive=True))
-            for f in found:
-                if Path(f).is_file() and f.lower().endswith(RECORD_SUFFIXES):
-                    out.setdefault(str(Path(f).resolve()), os.path.relpath(f) if not Path(raw).is_absolute() else f)
+            for f in sorted(glob.glob(str(full), recursive=True)):
+                if Path(f).is_file():
+                    found.setdefault(str(Path(f).resolve()), (os.path.relpath(f) if not Path(raw).is_absolute() else f,
+                                                              False))  # fmt: skip
         elif full.is_dir():
             for f in sorted(full.iterdir()):
-                if f.is_file() and f.name.lower().endswith(RECORD_SUFFIXES) and not f.name.startswith("."):
-                    out.setdefault(str(f.resolve()), str(Path(shown) / f.name))
+                if f.is_file() and not f.name.startswith("."):
+                    found.setdefault(str(f.resolve()), (str(Path(shown) / f.name), False))
         else:
-            out.setdefault(str(full.resolve()), shown)
-    return list(out.items())
+            found.setdefault(str(full.resolve()), (shown, True))
+    out = Download()
+    for full, (shown, named) in found.items():
+        if full.lower().endswith(".zip") and Path(full).is_file():
+            for m in archive.members(full):
+                rel = m[len(full) + 1 :]
+                _take(out, m, str(Path(shown) / rel), False)
+        else:
+            _take(out, full, shown, named)
+    return out
+
+
+def _take(out: Download, full: str, shown: str, named: bool) -> None:
+    kind = _kind(Path(full).name)
+    if kind == "report":
+        out.reports.append((full, shown))
+    elif kind == "companion":
+        out.companions.append(shown)
+    elif kind == "record" or named:
+        if (full, shown) not in out.records:
+            out.records.append((full, shown))
+    elif not Path(full).name.startswith("."):
+        out.skipped.append(shown)
 
 
 def file_infos(files: Sequence[tuple[str, str]], units: str | None = None) -> list[FileInfo]:

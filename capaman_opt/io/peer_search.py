@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from capaman_opt.errors import InputError
+from capaman_opt.io import archive
 
 METADATA_TITLE = "Summary of Metadata of Selected Records"
 UNSCALED_TITLE = "Unscaled Horizontal & Vertical Spectra"
@@ -98,7 +99,7 @@ def _typed(value: str, kind: type, path: Path, line: int, column: str) -> object
 
 
 def read_search_results(path: str | Path, text: str | None = None) -> list[PeerEntry]:
-    """The record sets of a PEER ``_SearchResults.csv`` (``text``: its content, when read from a zip).
+    """The record sets of a PEER ``_SearchResults.csv`` (a file or a zip's member; ``text``: its content).
 
     Raises InputError naming the file (and line) when the metadata section or one of its
     needed columns is missing, or a cell is not of its type.
@@ -106,7 +107,7 @@ def read_search_results(path: str | Path, text: str | None = None) -> list[PeerE
     path = Path(path)
     if text is None:
         try:
-            text = path.read_text(encoding="utf-8-sig", errors="replace")
+            text = archive.read_bytes(path).decode("utf-8-sig", errors="replace")  # a file, or a zip's member
         except OSError as e:
             raise InputError(f"cannot read it: {e.strerror or e}", file=str(path)) from None
     sections = _sections(text)

@@ -236,3 +236,25 @@ def _window(n: int, dt: float, window_s: tuple[float, float] | None) -> tuple[in
             key="record_window_s",
         )
     return i0, i1 - i0
+
+
+def intensity_report(records: Sequence[Record], motion: RecordMotion) -> dict:
+    """Arias intensity, D5-75, D5-95 and CAV of each mapped component, from the record as read (every sample
+    of the file) and after processing (the checked window), and of the set (the larger horizontal's, as
+    PEER lists them): the ``intensity`` entry of a check's report."""
+    from capaman_opt.ground_motion.intensity import intensity, set_intensity
+
+    per, raw, done = [], [], []
+    by_source = {(r.source, r.component): r for r in records}
+    for j, (axis, c) in enumerate(zip(motion.axes, motion.components, strict=True)):
+        rec = by_source.get((c["file"], c["component"]))
+        as_read = intensity(rec.accel, rec.dt) if rec is not None else None
+        processed = intensity(motion.accel[:, j], motion.dt)
+        per.append({"file": c["file"], "component": c["component"], "axis": axis,
+                    "as_read": as_read.to_dict() if as_read else None, "processed": processed.to_dict()})  # fmt: skip
+        if as_read is not None:
+            raw.append((axis, as_read))
+        done.append((axis, processed))
+    return {"components": per, "set": {"as_read": set_intensity(raw), "processed": set_intensity(done)},
+            "set_rule": "each measure the larger horizontal component's (PEER's rule); the vertical's without one",
+            "units": {"arias_mps": "m/s", "d5_75_s": "s", "d5_95_s": "s", "cav_mps": "m/s"}}  # fmt: skip

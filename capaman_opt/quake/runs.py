@@ -22,7 +22,7 @@ from capaman_opt.nlp import Progress
 from capaman_opt.quake import fit as quake_fit
 from capaman_opt.quake.defaults import IK_COND_MAX, SCALE_TOL
 from capaman_opt.quake.feasibility import IKBase, QuakeCheck
-from capaman_opt.quake.ground import RecordMotion, prepare
+from capaman_opt.quake.ground import RecordMotion, intensity_report, prepare
 from capaman_opt.quake.home import HomeChoice, resolve_home
 from capaman_opt.quake.mapping import to_platform
 from capaman_opt.quake.ramp import RampedCheck, checked
@@ -160,6 +160,7 @@ def run_check(job: QuakeJob, progress: Progress | None = None) -> CheckRun:
     qc, target = rc.check, rc.target
     report = job.report(motion, home, target)
     report.update(check_report(qc))
+    report["intensity"] = intensity_report(job.records, motion)
     table = None
     if qc.feasible:
         # The exported table is solved again on the export grid (exact IK there), and checked again,
@@ -208,6 +209,7 @@ def _searches(
                         start=T if feasible else None, start_check=check, **kw)  # fmt: skip
     for k, s in (("max_length_scale", ml), ("min_time_scale", mt)):
         out[k] = s.value
+        out[f"{k}_is_bound"] = s.is_bound  # the search's bound, not an answer: "at least" (L) / "at most" (T)
         out[f"{k}_reason"] = s.reason
         out[f"{k}_search"] = s.to_dict()
     return out
@@ -395,5 +397,8 @@ def check_lines(name: str, r: dict, d: Path, checked: str | None = None) -> list
     ]
     for k, label in (("max_length_scale", "max length scale"), ("min_time_scale", "min time scale")):
         why = r.get(f"{k}_reason")
-        out.append(f"  {label}: {_fmt(r.get(k))}" + (f" ({why})" if why else ""))
+        value = _fmt(r.get(k))
+        if r.get(f"{k}_is_bound"):
+            value = f"{'≥' if k == 'max_length_scale' else '≤'} {value}, the search's bound"
+        out.append(f"  {label}: {value}" + (f" ({why})" if why else ""))
     return [*out, f"  wrote {d}/: {', '.join(r['files'])}"]

@@ -56,10 +56,17 @@ class ScaleSearch:
     binding: str | None
     trials: list[dict]
 
+    @property
+    def is_bound(self) -> bool:
+        """True when the value is the search's own bound (feasible at every scale tried up to the end of its
+        range): the record allows at least this much, and how much more is not known."""
+        return self.value is not None and self.infeasible_at is None
+
     def to_dict(self) -> dict:
         """JSON-friendly copy."""
         return {
             "value": self.value,
+            "is_bound": self.is_bound,
             "reason": self.reason,
             "rule": self.rule,
             "tol_rel": self.tol,

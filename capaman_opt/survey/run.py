@@ -20,7 +20,7 @@ from capaman_opt.errors import InputError
 from capaman_opt.io import catalogue as cat
 from capaman_opt.io.survey_problem import SurveyProblem
 from capaman_opt.limits import Limits
-from capaman_opt.survey.sets import COLUMNS, FileInfo, RecordSet, RunSpec, group_sets
+from capaman_opt.survey.sets import COLUMNS, Component, FileInfo, RecordSet, RunSpec, group_sets, set_name, unique_id
 
 
 @dataclass(frozen=True)
@@ -57,6 +57,7 @@ class Survey:
     engine: dict = field(default_factory=lambda: {"kind": None, "workers": 0, "address": None})
     wall_s: float = 0.0
     computed: int = 0
+    found: dict = field(default_factory=dict)  # PEER reports, companions (VT2/DT2) and skipped files
 
     @property
     def todo(self) -> list[int]:
@@ -72,24 +73,20 @@ class Survey:
         self.reused = [r is not None for r in self.rows]
 
 
-def _sets(inp: SurveyInputs) -> list[RecordSet]:
+def _sets(inp: SurveyInputs) -> tuple[list[RecordSet], cat.Download]:
     """The record sets: RECORDS or --catalogue, else the problem's [survey] catalogue / records, [quake] records."""
     prob = inp.problem
     group = inp.group or (prob.group if prob else None) or "station"
     sets: list[RecordSet] = []
     if inp.catalogue:
         sets += cat.read_catalogue(inp.catalogue)
-    paths: list[tuple[str, str]] = cat.expand(inp.records) if inp.records else []
+    dl = cat.expand(inp.records) if inp.records else cat.Download()
     if not inp.catalogue and not inp.records and prob is not None:
         if prob.catalogue is not None:
             sets += cat.read_catalogue(prob.catalogue)
         elif prob.records or prob.quake_records:
-            paths = cat.expand(prob.records or prob.quake_records)
-    if paths:
-        # grouping by station reads each file's header on the client; one set per file needs no reading
-        units = inp.options["units"]
-        infos = cat.file_infos(paths, units) if group == "station" else [FileInfo(f, s) for f, s in paths]
-        sets += group_sets(infos, group)
+            dl = cat.expand(prob.records or prob.quake_records)
+    sets += _download_sets(dl, group, inp.options["units"])
     if not sets:
         where = " ".join(inp.records) if inp.records else "the problem's [survey] / [quake] records"
         raise InputError(
@@ -100,7 +97,46 @@ def _sets(inp: SurveyInputs) -> list[RecordSet]:
     dup = next((i for i in ids if ids.count(i) > 1), None)
     if dup is not None:
         raise InputError(f"set id {dup!r} is declared twice (a catalogue and files, or two catalogues)")
-    return sets
+    return sets, dl
+
+
+def _download_sets(dl: cat.Download, group: str, units: str | None) -> list[RecordSet]:
+    """The record sets of what the paths held: PEER's sets as its search reports list them (each file the
+    one beside its report), then the other records grouped by header (``group_sets``); a set found twice
+    (two downloads merged, the same files) is one set."""
+    from capaman_opt.io.peer_search import read_search_results
+
+    by_name: dict[str, list[tuple[str, str]]] = {}
+    for rec in sorted(dl.records):
+        by_name.setdefault(Path(rec[0]).name, []).append(rec)
+    taken: set[str] = set()
+    sets, claimed = [], set()
+    for full, shown in sorted(dl.reports):
+        for e in read_search_results(full):
+            files, notes = [], [f"PEER lists no {m} component" for m in e.missing]
+            for f in e.files:
+                cands = by_name.get(f, [])
+                near = [c for c in cands if Path(c[0]).parent == Path(full).parent]
+                files.append((near or cands or [(str(Path(full).parent / f), str(Path(shown).parent / f))])[0])
+            claimed.update(files)
+            name = unique_id(set_name([s_ for _, s_ in files]), taken)
+            meta = tuple((k, v) for k, v in e.meta.items() if v is not None)
+            comps = tuple(Component(f, s_) for f, s_ in files)
+            sets.append(RecordSet(name, comps, origin=f"{shown}:{e.line}", meta=meta, notes=tuple(notes)))
+    rest = [r for r in dl.records if r not in claimed]
+    if rest:
+        # grouping by station reads each file's header on the client; one set per file needs no reading
+        infos = cat.file_infos(rest, units) if group == "station" else [FileInfo(f, s_) for f, s_ in rest]
+        sets += group_sets(infos, group, taken)
+    seen: set[tuple[str, ...]] = set()
+    out = []
+    for st in sets:  # the same files (by content) twice: one set, the first
+        key = tuple(sorted(cat.file_hash(f) for f in st.files))
+        if key in seen and "missing" not in key:
+            continue
+        seen.add(key)
+        out.append(st)
+    return out
 
 
 def _spec(inp: SurveyInputs) -> RunSpec:
@@ -137,8 +173,8 @@ def _validate(spec: RunSpec, sets: list[RecordSet]) -> None:
             return
         except InputError as e:
             msg = str(e)
-            if e.file in s.files or any(c.file in msg or c.shown in msg for c in s.components):
-                continue  # this set's own files: its row will say so
+            if e.file in s.files or any(c.file in msg or c.shown in msg for c in s.components) or e.key == "axes":
+                continue  # this set's own files, or --axes that do not fit this set: its row will say so
             setup = survey_task.worker_setup(spec)
             raise InputError(survey_task.relabel(msg, setup, spec, s)) from None
 
@@ -147,12 +183,13 @@ def prepare(inp: SurveyInputs) -> Survey:
     """Resolve and validate a survey (raises InputError for exit 2); no row is read or computed yet."""
     if inp.workers is not None and inp.workers < 0:
         raise InputError(f"--workers: expected 0 (this process) or a number of worker processes, got {inp.workers}")
-    sets = _sets(inp)
+    sets, dl = _sets(inp)
     spec = _spec(inp)
     limits, problem, pname = _problem(spec)
     _validate(spec, sets)
     name = f"{pname}" if pname else re.sub(r"[^A-Za-z0-9_.\-]+", "_", f"{sets[0].id}_survey")
-    return Survey(inp, sets, spec, limits, problem, name)
+    found = {"reports": [sh for _, sh in dl.reports], "companions": len(dl.companions), "skipped": dl.skipped}
+    return Survey(inp, sets, spec, limits, problem, name, found=found)
 
 
 def _engine(client: Any, inp: SurveyInputs) -> dict:
@@ -212,7 +249,7 @@ class SurveyResult:
     def title(self) -> str:
         """The figures' title."""
         sz = self.doc["sizing"]
-        return f"{len(self.rows)} sets, L = {_g(sz['length_scale'])}, T = {_g(sz['time_scale'])}"
+        return f"{len(self.rows)} record sets, L = {_g(sz['length_scale'])}, T = {_g(sz['time_scale'])}"
 
     def lines(self, d: Path) -> list[str]:
         """The summary printed on stdout: totals, one line per set, the least motor, what was written."""
@@ -222,7 +259,9 @@ class SurveyResult:
                f"  {'set':<28}{'feasible':>9}{'max L':>9}{'binding':>13}{'min T':>9}{'peak tau':>10}  error"]
         for r in self.rows:
             feas = "-" if r.get("feasible") is None else ("yes" if r["feasible"] else "no")
-            out.append(f"  {r['set'][:27]:<28}{feas:>9}{_g(r.get('max_length_scale')):>9}"
+            ml = _g(r.get("max_length_scale"))
+            ml = f"≥ {ml}" if r.get("max_length_scale_is_bound") else ml  # the search's bound, not an answer
+            out.append(f"  {r['set'][:27]:<28}{feas:>9}{ml:>9}"
                        f"{(r.get('binding_limit') or '-'):>13}{_g(r.get('min_time_scale')):>9}"
                        f"{_g(r.get('peak_torque_Nm')):>10}  {(r.get('error') or '')[:70]}")  # fmt: skip
         for key, label in (("torque_Nm", "motor torque (N m)"), ("speed_degps", "crank speed (deg/s)"),
@@ -233,6 +272,8 @@ class SurveyResult:
             least = ", ".join(f"{k} {_g(v)}" for k, v in e["least"].items())
             out.append(f"  least {label} for a share feasible at L = {_g(sz['length_scale'])}: {least} "
                        f"(now {_g(e['limit_now'])}; {e['candidates']} of {sz['sets_checked']} sets need only this)")
+        if any(r.get("max_length_scale_is_bound") for r in self.rows):
+            out.append("  ≥: feasible at the search's bound (max L 10): the record allows at least this scale")
         return [*out, f"  wrote {d}/: {', '.join(self.doc['files'])}"]
 
 
@@ -272,7 +313,8 @@ def finish(sv_: Survey, t_start: float) -> SurveyResult:
     inp, spec = sv_.inputs, sv_.spec
     doc = {
         "survey": {"problem_file": spec.problem_file, "catalogue": inp.catalogue, "records": list(inp.records),
-                   "options": dict(spec.cli), "run_key": spec.key, "sets": len(sv_.sets), "engine": sv_.engine},
+                   "options": dict(spec.cli), "run_key": spec.key, "sets": len(sv_.sets), "engine": sv_.engine,
+                   "found": sv_.found},
         "problem": sv_.problem,
         "limits_used": sv_.limits.to_file_dict(),
         "versions": export.versions(),
@@ -283,3 +325,17 @@ def finish(sv_: Survey, t_start: float) -> SurveyResult:
     }  # fmt: skip
     doc["totals"]["elapsed_s"] = time.perf_counter() - t_start
     return SurveyResult(rows, doc, sv_.limits)
+
+
+def found_lines(sv_: Survey) -> list[str]:
+    """What the paths held besides the records, said once: PEER's reports, companions, skipped files."""
+    f, out = sv_.found, []
+    if f.get("reports"):
+        out.append(f"survey: PEER's search report(s) {', '.join(f['reports'])}: its record sets and catalogue columns")
+    if f.get("companions"):
+        out.append(f"survey: {f['companions']} PEER velocity/displacement files (VT2, DT2) beside the records: "
+                   "companions, not rows")  # fmt: skip
+    if f.get("skipped"):
+        names = ", ".join(f["skipped"][:5]) + (f" and {len(f['skipped']) - 5} more" if len(f["skipped"]) > 5 else "")
+        out.append(f"survey: skipped {len(f['skipped'])} file(s) that are not records: {names}")
+    return out

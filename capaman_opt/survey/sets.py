@@ -66,6 +66,29 @@ COLUMNS: dict[str, str] = {
     "feasible_except_line": "true when every limit but the motor line holds (empty without a line)",
     "feasible_any_motor": "true when every limit but torque, speed and the motor line holds",
     "time_binding_limit": "the limit that fails just below min_time_scale",
+    "max_length_scale_is_bound": "true when max_length_scale is the search's upper bound (feasible there: at least it)",
+    "min_time_scale_is_bound": "true when min_time_scale is the search's lower bound (feasible there: at most it)",
+    "notes": "what the row should be read with: a component PEER lists as missing, a DOWN channel flipped up",
+    # the catalogue's columns (PEER's _SearchResults.csv where the download has one; rsn also from the file names)
+    "rsn": "PEER's Record Sequence Number",
+    "earthquake": "earthquake name (PEER's catalogue)",
+    "year": "year of the earthquake (PEER's catalogue)",
+    "magnitude": "moment magnitude (PEER's catalogue)",
+    "mechanism": "fault mechanism (PEER's catalogue)",
+    "rjb_km": "Joyner-Boore distance (km, PEER's catalogue)",
+    "rrup_km": "rupture distance (km, PEER's catalogue)",
+    "vs30_mps": "Vs30 of the station (m/s, PEER's catalogue)",
+    "peer_d5_95_s": "PEER's listed 5-95 % significant duration (s): the larger horizontal's, as recorded",
+    "peer_arias_mps": "PEER's listed Arias intensity (m/s): the larger horizontal's, rounded to 0.1",
+    "peer_scale_factor": "PEER's scale factor of the download (1 for unscaled records)",
+    # the package's intensity measures of the set: each the larger horizontal's (PEER's rule)
+    "arias_mps": "Arias intensity of the record as read (m/s)",
+    "d5_75_s": "5-75 % significant duration of the record as read (s)",
+    "d5_95_s": "5-95 % significant duration of the record as read (s)",
+    "cav_mps": "cumulative absolute velocity of the record as read (m/s)",
+    "arias_processed_mps": "Arias intensity after processing, in the checked window (m/s)",
+    "d5_95_processed_s": "5-95 % significant duration after processing, in the checked window (s)",
+    "cav_processed_mps": "cumulative absolute velocity after processing, in the checked window (m/s)",
 }
 
 
@@ -95,6 +118,8 @@ class RecordSet:
     id: str
     components: tuple[Component, ...]
     origin: str = ""
+    meta: tuple[tuple[str, Any], ...] = ()  # catalogue columns (COLUMNS keys) known before the check
+    notes: tuple[str, ...] = ()  # what the row should be read with (a missing component, ...)
 
     @property
     def files(self) -> list[str]:
@@ -158,7 +183,7 @@ def _stem(path: str) -> str:
     return Path(path).stem or Path(path).name
 
 
-def _unique(name: str, taken: set[str]) -> str:
+def unique_id(name: str, taken: set[str]) -> str:
     base, k = name, 2
     while name in taken:
         name, k = f"{base}-{k}", k + 1
@@ -166,7 +191,7 @@ def _unique(name: str, taken: set[str]) -> str:
     return name
 
 
-def group_sets(infos: Sequence[FileInfo], by: str = "station") -> list[RecordSet]:
+def group_sets(infos: Sequence[FileInfo], by: str = "station", taken: set[str] | None = None) -> list[RecordSet]:
     """Record sets from files: one station and event's files together (``by="station"``), or one per file.
 
     Files group when they sit in the same folder and their headers name the same event
@@ -175,7 +200,8 @@ def group_sets(infos: Sequence[FileInfo], by: str = "station") -> list[RecordSet
     whatever order they were given in, so that the sets, their ids and their components'
     order do not depend on it: sets come in the order of their first file; a set's id is
     its file's stem, or the stems' common prefix (trailing separators cut), made unique in
-    that order. Every channel of every file is taken, on the default axes (or the run's ``axes``).
+    that order (and from the ids in ``taken``, which it extends). Every channel of every file is
+    taken, on the default axes (or the run's ``axes``).
     """
     if by not in ("station", "file"):
         raise InputError(f"unknown grouping {by!r}; expected 'station' or 'file'", key="group")
@@ -185,17 +211,34 @@ def group_sets(infos: Sequence[FileInfo], by: str = "station") -> list[RecordSet
         ev, st = event_station(f.description, f.components[0] if f.components else "") if not f.error else ("", "")
         key: Any = (str(Path(f.file).parent), ev.lower(), st.lower()) if (by == "station" and ev and st) else i
         groups.setdefault(key, []).append(f)
-    taken: set[str] = set()
+    taken = set() if taken is None else taken
     out = []
     for members in groups.values():
-        stems = [_stem(m.shown) for m in members]
-        name = os.path.commonprefix(stems).rstrip("-_. ") if len(stems) > 1 else stems[0]
-        if len(name) < 3:
-            ev, st = event_station(members[0].description)
-            name = re.sub(r"[^A-Za-z0-9_.\-]+", "_", f"{ev}_{st}").strip("_") or stems[0]
+        name = set_name([m.shown for m in members], members[0].description)
         comps = tuple(Component(m.file, m.shown) for m in members)
-        out.append(RecordSet(_unique(name, taken), comps, origin="files"))
+        out.append(RecordSet(unique_id(name, taken), comps, origin="files", meta=rsn_meta([m.shown for m in members])))
     return out
+
+
+_RSN = re.compile(r"^RSN(\d+)_", re.I)
+
+
+def rsn_meta(shown: Sequence[str]) -> tuple[tuple[str, Any], ...]:
+    """``(("rsn", n),)`` when every file is named as PEER names its files (``RSN<n>_...``) with one n."""
+    found = {m.group(1) for m in (_RSN.match(Path(f).name) for f in shown) if m}
+    named = all(_RSN.match(Path(f).name) for f in shown)
+    return (("rsn", int(found.pop())),) if named and len(found) == 1 else ()
+
+
+def set_name(shown: Sequence[str], description: str = "") -> str:
+    """A set's id: its file's stem, or the stems' common prefix (trailing separators cut); the header's
+    event and station when that prefix is too short to name anything."""
+    stems = [_stem(f) for f in shown]
+    name = os.path.commonprefix(stems).rstrip("-_. ") if len(stems) > 1 else stems[0]
+    if len(name) < 3:
+        ev, st = event_station(description)
+        name = re.sub(r"[^A-Za-z0-9_.\-]+", "_", f"{ev}_{st}").strip("_") or stems[0]
+    return name
 
 
 # --------------------------------------------------------------------------- the run
@@ -225,6 +268,9 @@ def base_row(rset: RecordSet, status: str = "", error: str = "") -> dict:
     """The row of a set before (or without) its check: every column empty but record and set."""
     row: dict[str, Any] = dict.fromkeys(COLUMNS)
     row.update(record=rset.record, set=rset.id, status=status, error=error)
+    row.update({k: v for k, v in rset.meta if k in COLUMNS})
+    if rset.notes:
+        row["notes"] = "; ".join(rset.notes)
     comps = [c.channel for c in rset.components if c.channel]
     if comps:
         row["components"] = ";".join(comps)

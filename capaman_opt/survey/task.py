@@ -144,7 +144,11 @@ def run_set(spec: RunSpec, rset: RecordSet) -> dict:
         setup = worker_setup(spec)
         job = read_job(spec, rset, setup)
         run = run_check(job)
-        row.update(check_row(job, run))
+        checked = check_row(job, run)
+        notes = [n for n in (row.get("notes"), checked.pop("notes", None)) if n]
+        # the catalogue's columns stand over what the record's header says (e.g. its station's name)
+        row.update({k: v for k, v in checked.items() if k not in dict(rset.meta)})
+        row["notes"] = "; ".join(notes) or None
         row["status"] = "ok"
     except Exception as e:  # one bad set never stops a survey: the message is the row's answer
         row["status"] = "failed"
@@ -210,6 +214,8 @@ def _search_figures(job: _SurveyJob, rep: dict, motion: Any, home: HomeChoice) -
                            for k in ("max_length_scale", "min_time_scale")}  # fmt: skip
     if not job.search:
         return out
+    for k in ("max_length_scale", "min_time_scale"):
+        out[f"{k}_is_bound"] = bool(rep.get(f"{k}_is_bound")) if out[k] is not None else None
     ml, mt = rep.get("max_length_scale_search") or {}, rep.get("min_time_scale_search") or {}
     if ml.get("infeasible_at") is not None:
         sim = Similitude(length_scale=ml["infeasible_at"], time_scale=job.time_rule)
@@ -250,6 +256,16 @@ def _motor_figures(run: CheckRun, limits: Any) -> dict:
     return out
 
 
+def _intensity_columns(intensity: dict) -> dict:
+    """The set's intensity measures (each the larger horizontal's) as read and after processing."""
+    raw, done = (intensity.get("set") or {}).get("as_read") or {}, (intensity.get("set") or {}).get("processed") or {}
+    out = {k: _fin(raw[k]) if raw.get(k) is not None else None for k in ("arias_mps", "d5_75_s", "d5_95_s", "cav_mps")}
+    processed = {"arias_processed_mps": "arias_mps", "d5_95_processed_s": "d5_95_s", "cav_processed_mps": "cav_mps"}
+    for col, k in processed.items():
+        out[col] = _fin(done[k]) if done.get(k) is not None else None
+    return out
+
+
 def check_row(job: _SurveyJob, run: CheckRun) -> dict:
     """The row's figures from a set's check: the record's own, the verdict, the peaks, the searches."""
     rep = run.report
@@ -281,6 +297,11 @@ def check_row(job: _SurveyJob, run: CheckRun) -> dict:
     row["worst_limit"] = viol[0].check.name if viol else None
     row.update(_motor_figures(run, job.limits))
     row.update(_search_figures(job, rep, motion, home))
+    row.update(_intensity_columns(rep.get("intensity") or {}))
+    flipped = [c["component"] for c in comps if c.get("sign", 1.0) < 0]
+    if flipped:
+        note = f"{', '.join(flipped)} flipped to positive up"
+        row["notes"] = "; ".join(n for n in (row.get("notes"), note) if n)
     row["details"] = {"home_alpha_deg": home.to_dict()["alpha_deg"], "home_how": home.how,
                       "verdict": rep.get("verdict", []),
                       "max_length_scale_reason": rep.get("max_length_scale_reason"),
