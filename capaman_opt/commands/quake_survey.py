@@ -93,6 +93,9 @@ def _write(d: Path, res: survey.SurveyResult) -> None:
         "survey_demands.png": lambda: plots.demands(rows, res.limits, title),
         "survey_motor.png": lambda: plots.share_vs_torque(sz, title),
     }
+    by_catalogue = plots.scale_vs_catalogue(rows, title)  # magnitude, Rrup, D5-95: None when no row has them
+    if by_catalogue is not None:
+        figs["survey_catalogue.png"] = lambda: by_catalogue
     # The final files are one result; rows/ (the resume store, written as each set finished) stays outside it.
     with result_dir(d) as staged:
         for fname, draw in figs.items():

@@ -173,7 +173,8 @@ def _validate(spec: RunSpec, sets: list[RecordSet]) -> None:
             return
         except InputError as e:
             msg = str(e)
-            if e.file in s.files or any(c.file in msg or c.shown in msg for c in s.components) or e.key == "axes":
+            own = e.file in s.files or any(c.file in msg or c.shown in msg for c in s.components)
+            if own or e.key in ("axes", "--axes"):
                 continue  # this set's own files, or --axes that do not fit this set: its row will say so
             setup = survey_task.worker_setup(spec)
             raise InputError(survey_task.relabel(msg, setup, spec, s)) from None
