@@ -72,7 +72,12 @@ class _Motion:
 
 @pytest.fixture(scope="module")
 def shared_model() -> Model:
-    return Model()
+    """A model whose Functions are compiled (and loaded) now, in the session's cache: the tests below move
+    the disk cache to a folder of their own, where they would otherwise be compiled again."""
+    m = Model()
+    home.choose_home(m, DEFAULT_LIMITS, ["x", "y", "z"], {"x": 0.1, "y": 0.1, "z": 0.1})
+    home._ROOMS.of(m).clear()
+    return m
 
 
 @pytest.fixture(scope="module")
