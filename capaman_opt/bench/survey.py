@@ -1,4 +1,5 @@
-"""Survey benchmark for ``capaman-opt bench``: records per minute on Dask with 1 and 2 worker processes.
+"""Survey benchmark for ``capaman-opt bench``: records per minute on Dask with 1 and 2 worker processes, and
+(full runs from a clone) a ~100-set PEER download surveyed as it came (:func:`peer_download_line`).
 
 The same record sets are surveyed twice side by side, on a fresh ``LocalCluster`` of one
 and of two worker processes (``survey.engine.dask_client`` / ``run_survey``: the survey's own
@@ -69,3 +70,40 @@ def run(print_line: Callable[[str], None] = print, quick: bool = False) -> None:
             f"({total:.1f} s), {rate_e:.1f} records/min from the first submission ({engine:.1f} s), "
             f"x{rate_e / base:.2f}; {errors} error row(s)"
         )
+    if not quick:
+        peer_download_line(print_line)
+
+
+def peer_download_line(print_line: Callable[[str], None] = print, copies: int = 17, workers: int = 2) -> None:
+    """A PEER NGA-West2 download of ~100 three-component sets surveyed as it came, on ``workers`` processes with
+    both searches: the shared download (``tests/data/peer_download``, 6 sets) written ``copies`` times into
+    folders of their own, each file's header marked with its copy (distinct files, the same samples), each
+    folder with PEER's report beside it. Printed: the wall time of the whole ``quake survey`` (goal 60 s)."""
+    import shutil
+    import subprocess
+    import sys
+    import tempfile
+
+    src = Path(__file__).resolve().parents[2] / "tests" / "data" / "peer_download"
+    if not src.is_dir():
+        print_line("quake survey of a PEER download: skipped (run from a clone: it reads tests/data/peer_download)")
+        return
+    with tempfile.TemporaryDirectory() as tmp:
+        for k in range(copies):
+            d = Path(tmp) / f"download{k:02d}"
+            d.mkdir()
+            shutil.copy(src / "_SearchResults.csv", d)
+            for f in src.glob("*.AT2"):
+                lines = f.read_text().splitlines(keepends=True)
+                lines[1] = lines[1].rstrip("\r\n") + f" (copy {k})\n"  # the header's description line
+                (d / f.name).write_text("".join(lines))
+        args = [sys.executable, "-c", "import sys; from capaman_opt.cli import main; sys.exit(main())", "quake",
+                "survey", tmp + "/", "--length-scale", "0.05",
+                "--workers", str(workers), "--out", f"{tmp}/out"]  # fmt: skip
+        t0 = time.perf_counter()
+        done = subprocess.run(args, capture_output=True, text=True, check=False)
+        wall = time.perf_counter() - t0
+    n = 6 * copies
+    print_line(f"quake survey of a PEER download: {n} three-component sets (the shared 6, {copies} copies), "
+               f"{workers} workers, both searches: {wall:.1f} s ({60 * n / wall:.1f} sets/min; goal 60 s); "
+               f"exit {done.returncode}")  # fmt: skip
