@@ -18,7 +18,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
@@ -100,22 +100,43 @@ class Limits:
         """"default" when the package filled the field ``name`` in, else "problem"."""
         return "default" if name in self.defaulted else "problem"
 
-    def with_structural_defaults(self) -> Limits:
-        """These limits with the machine's structural limits (``STRUCTURAL_DEFAULTS``: cone, DK
-        margin, force-system condition) filled in where not set, marked as defaults."""
-        fill = {k: v for k, v in STRUCTURAL_DEFAULTS.items() if getattr(self, k) is None}
-        return replace(self, **fill, defaulted=self.defaulted | frozenset(fill))
+    @property
+    def given(self) -> frozenset:
+        """The fields set by a problem (not filled in by the package)."""
+        return frozenset(n for n, v in self.bounds().items() if v is not None) - self.defaulted
 
     @classmethod
-    def structural(cls) -> Limits:
-        """Only the machine's structural limits, at their defaults (what is checked without ``[limits]``)."""
-        return cls(dk_margin=None, cond_max=None).with_structural_defaults()
+    def resolved(cls, given: dict | Limits | None) -> Limits:
+        """The one default-limits policy: what ``given`` sets stands, ``DEFAULTS`` for the rest.
 
-    def to_file_dict(self) -> dict:
-        """The limits as problem-file keys (user units), omitting those not set."""
+        Parameters
+        ----------
+        given : a ``[limits]`` table as problem-file keys in user units (``{"torque_Nm": 1.2}``),
+            or Limits whose fields not in ``defaulted`` count as given, or None (no table).
+
+        Returns
+        -------
+        Limits with every ``DEFAULTS`` field the input leaves unset filled in, and marked as
+        defaulted (reported with ``"source": "default"``).
+        """
+        if given is None:
+            set_: dict[str, float] = {}
+        elif isinstance(given, Limits):
+            set_ = {n: getattr(given, n) for n in given.given}
+        else:
+            by_key = {k: n for n, (k, _f) in FILE_KEYS.items()}
+            parsed = cls.from_file_dict(given)
+            set_ = {by_key[k]: getattr(parsed, by_key[k]) for k, v in given.items() if v is not None}
+        fill = {k: v for k, v in DEFAULTS.items() if k not in set_}
+        # every field named: dk_margin and cond_max have dataclass defaults, DEFAULTS is their one source
+        return cls(**{**dict.fromkeys(FILE_KEYS), **fill, **set_}, defaulted=frozenset(fill))
+
+    def to_file_dict(self, given_only: bool = False) -> dict:
+        """The limits as problem-file keys (user units), omitting those not set (and, with
+        ``given_only``, those the package filled in)."""
         out = {}
         for name, v in self.bounds().items():
-            if v is not None:
+            if v is not None and not (given_only and name in self.defaulted):
                 key, factor = FILE_KEYS[name]
                 out[key] = float(f"{v / factor:.15g}")  # 30 deg, not 29.999999999999996
         return out
@@ -148,10 +169,17 @@ FILE_KEYS: dict[str, tuple[str, float]] = {
     "jerk": ("jerk_degps3", DEG),
 }
 
-#: The machine's structural limits, always checked: where a problem's ``[limits]`` does not
-#: set them, these apply (reported with ``"source": "default"``). Cone 30 deg: a common
-#: ball-joint cone half angle; DK margin and force-system condition: the package defaults.
-STRUCTURAL_DEFAULTS: dict[str, float] = {"cone": 30.0 * DEG, "dk_margin": 1e-3, "cond_max": 1e4}
+#: The package's default limits (SI), the one policy of every verb: a problem's ``[limits]``
+#: sets the keys it gives, these stand for the rest (reported with ``"source": "default"``;
+#: ``Limits.resolved``). Crank range 45..135 deg and stroke 0.04 m are MODEL.md's stated
+#: values (section 2). Torque 2 N m: about 2.5 times the paper's own example peak (0.81 N m,
+#: MODEL.md section 8), a small geared motor's continuous rating. Speed 360 deg/s (60 rpm at
+#: the crank), twice the example's peak crank rate (180 deg/s). Cone 30 deg: a common
+#: ball-joint cone half angle. DK margin 1e-3 and force-system condition 1e4.
+DEFAULTS: dict[str, float] = {
+    "torque": 2.0, "speed": 360.0 * DEG, "alpha_min": 45.0 * DEG, "alpha_max": 135.0 * DEG, "stroke": 0.04,
+    "cone": 30.0 * DEG, "dk_margin": 1e-3, "cond_max": 1e4,
+}  # fmt: skip
 
 
 TOL = 1e-3  # relative tolerance of every check: a limit is broken beyond 0.1 % of its bound

@@ -12,6 +12,7 @@ import pytest
 
 from capaman_opt.errors import InputError
 from capaman_opt.limits import (
+    DEFAULTS,
     KINDS,
     MAX,
     MIN,
@@ -117,3 +118,20 @@ def test_limits_errors_name_their_key_as_data() -> None:
     assert str(e.value) == "[limits] torque_Nm: expected a positive bound, got -1.0"
     located = e.value.located(file="p.toml", line=7)
     assert str(located) == "p.toml:7: [limits] torque_Nm: expected a positive bound, got -1.0"
+
+
+def test_resolved_limits_keep_what_is_given_and_default_the_rest() -> None:
+    lim = Limits.resolved({"torque_Nm": 1.2, "speed_degps": 200})
+    assert lim.torque == 1.2 and lim.source("torque") == "problem"
+    assert lim.speed == pytest.approx(200 * math.pi / 180) and lim.source("speed") == "problem"
+    # the crank range, the stroke and the structural limits stand at the package's defaults
+    for name in ("alpha_min", "alpha_max", "stroke", "cone", "dk_margin", "cond_max"):
+        assert getattr(lim, name) == DEFAULTS[name] and lim.source(name) == "default"
+    assert lim.given == {"torque", "speed"}
+    assert Limits.resolved(None).given == frozenset() and Limits.resolved(None).bounds() == {
+        n: DEFAULTS.get(n) for n in Limits().bounds()
+    }
+    assert Limits.resolved(lim) == lim and Limits.resolved(lim).defaulted == lim.defaulted
+    with pytest.raises(InputError) as e:  # a given bound against a default one: named as data
+        Limits.resolved({"alpha_min_deg": 140})
+    assert e.value.key == "alpha_min_deg"

@@ -161,12 +161,11 @@ def run(args: argparse.Namespace) -> int:
 
 def run_excitation(args: argparse.Namespace, problem: problem_file.Problem) -> int:
     """``[objective] kind = "excitation"``: the Fourier motion best conditioned for identification -> crank table."""
-    from capaman_opt.limits import Limits
     from capaman_opt.model.model import Model
     from capaman_opt.playback.excitation import optimise_excitation
 
     spec = excitation_problem.read_spec(problem)
-    limits = problem.limits or Limits().with_structural_defaults()
+    limits = problem.limits
     model = Model(problem.robot, problem.payload, problem.load)
     rate = problem.export.rate_hz
     res = optimise_excitation(model, limits, spec, rate)

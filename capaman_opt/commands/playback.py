@@ -21,7 +21,6 @@ import numpy as np
 from capaman_opt.errors import InfeasibleError, InputError
 from capaman_opt.io import export, playback_problem, problem_file
 from capaman_opt.io.result_dir import result_dir
-from capaman_opt.limits import Limits
 from capaman_opt.model.model import Model
 from capaman_opt.playback import CrankTable, PlaybackResult, PlaybackSettings, play
 from capaman_opt.playback.run import table_from_motion
@@ -86,15 +85,6 @@ def _name(args: argparse.Namespace, problem: problem_file.Problem | None) -> str
     return p.parent.name if p.stem in _GENERIC_STEMS and p.parent.name else p.stem
 
 
-def _limits(problem: problem_file.Problem | None) -> tuple[Limits, str]:
-    """The problem's ``[limits]``, or the package's defaults (those of ``quake``) when it has none."""
-    if problem is not None and problem.limits is not None:
-        return problem.limits, "problem"
-    from capaman_opt.quake import DEFAULT_LIMITS
-
-    return DEFAULT_LIMITS, "defaults (no [limits] table)"
-
-
 class _Progress:
     """One line on stderr for long playbacks (updated in place on a terminal, by quarters otherwise)."""
 
@@ -125,7 +115,7 @@ def run(args: argparse.Namespace) -> int:
     settings = _overrides(settings, args)
     model = Model(problem.robot, problem.payload, problem.load) if problem is not None else Model()
     table = _table(args, problem, named, model)
-    limits, limits_from = _limits(problem)
+    limits, limits_from = playback_problem.limits_for(problem, args.table or named)
     line = _Progress()
     try:
         res = play(table, model, settings, limits, progress=line)

@@ -119,7 +119,7 @@ def _problem(spec: RunSpec) -> tuple[Limits, dict | None, str | None]:
     if spec.problem_text is None:
         return DEFAULT_LIMITS, None, None
     p = problem_file.loads(spec.problem_text, Path(spec.problem_file))
-    return (p.limits if p.limits is not None else DEFAULT_LIMITS), p.to_dict(), p.name
+    return p.limits, p.to_dict(), p.name
 
 
 def _validate(spec: RunSpec, sets: list[RecordSet]) -> None:

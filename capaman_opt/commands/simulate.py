@@ -30,7 +30,7 @@ def run(args: argparse.Namespace) -> int:
     # The heavy modules load here, not at import: `capaman-opt --help` must start fast.
     from capaman_opt.io import export, problem_file
     from capaman_opt.io.result_dir import result_dir
-    from capaman_opt.limits import Limits, checked_summary, describe_violation, violations
+    from capaman_opt.limits import checked_summary, describe_violation, violations
     from capaman_opt.model import Model
     from capaman_opt.plots import simulate as plots
     from capaman_opt.simulate import simulate
@@ -46,8 +46,7 @@ def run(args: argparse.Namespace) -> int:
             "motion", "times_s", '"optimise" asks for an optimisation: use `capaman-opt optimise`'
         )
     model = Model(problem.robot, problem.payload, problem.load)
-    # Without [limits], the machine's structural limits are still checked, at their defaults.
-    limits = problem.limits if problem.limits is not None else Limits.structural()
+    limits = problem.limits
     sim = simulate(problem.motion, model, limits, rate_hz=args.rate or problem.export.rate_hz)
     ev = sim.evaluation
     cols = export.trajectory_columns(ev)

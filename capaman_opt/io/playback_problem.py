@@ -5,11 +5,13 @@ by ``Section`` (an unknown one is refused with the nearest valid name, errors ca
 file:line:key). ``read_table(path)`` reads any crank table the package writes (the
 columns of README "Outputs"; ``t_s`` and ``alpha{k}_deg`` are required, the torque
 columns and the rest are used when present, an empty field is "no value").
+``limits_for(problem, table)`` -> the limits a playback checks.
 """
 
 from __future__ import annotations
 
 import csv
+import json
 import math
 import os
 from pathlib import Path
@@ -18,6 +20,7 @@ import numpy as np
 
 from capaman_opt.errors import InputError
 from capaman_opt.io.problem_file import CRANK_COLUMNS, Problem, Section
+from capaman_opt.limits import Limits
 from capaman_opt.playback.drives import DEFAULT_OMEGA_EPS, Drive, Friction, PlaybackSettings
 from capaman_opt.playback.run import CrankTable
 
@@ -149,6 +152,53 @@ def _drive(sec: Section) -> Drive:
     ff = sec.boolean("inertia_feedforward", True)
     sec.finish()
     return Drive(tuple(n.tolist()), tuple(jr.tolist()), bool(ff))
+
+
+#: The records written beside a crank table, in the order looked at: optimise's, then quake's.
+_RECORDS = ("crank_table.json", "report.json")
+
+
+def limits_for(problem: Problem | None, table: str | Path | None) -> tuple[Limits, str]:
+    """The limits a playback checks, and where they come from (for playback.json).
+
+    The problem's ``[limits]`` when it gives any; else the limits recorded beside the
+    table (``crank_table.json`` of optimise and simulate, ``report.json`` of quake: the
+    limits the table was made under); else the package's defaults. Each way through
+    ``Limits.resolved``, so the defaults stand for every key not given.
+    """
+    if problem is not None and problem.limits.given:
+        return problem.limits, f"{problem.source.label} [limits]"
+    if table is not None:
+        for name in _RECORDS:
+            rec = Path(table).with_name(name)
+            values = _recorded(rec)
+            if values is not None:
+                try:
+                    return Limits.resolved(values), str(rec)
+                except (InputError, KeyError, TypeError, ValueError) as e:
+                    msg = f"the limits recorded beside the table are not valid ({e})"
+                    raise InputError(msg, file=str(rec)) from None
+    return Limits.resolved(None), "defaults (no [limits] table)"
+
+
+def _recorded(rec: Path) -> dict | None:
+    """The problem-file limits a result record holds (``limits_used`` of quake, the problem's
+    ``limits`` of optimise), or None when there is no such record."""
+    try:
+        d = json.loads(rec.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        return None
+    except (OSError, ValueError) as e:
+        raise InputError(f"cannot read the record beside the table ({e})", file=str(rec)) from None
+    used = d.get("limits_used")
+    if isinstance(used, dict):  # quake check: {"source", "values"}; the survey: the values themselves
+        return used.get("values", used)
+    if isinstance(d.get("limits"), dict):
+        return d["limits"]
+    problem = d.get("problem")
+    if isinstance(problem, dict) and isinstance(problem.get("limits"), dict):
+        return problem["limits"]
+    return None
 
 
 def read_table(path: str | Path) -> CrankTable:

@@ -15,14 +15,14 @@ import math
 import re
 import tomllib
 from collections.abc import Iterable
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from capaman_opt.errors import InputError, suggest
-from capaman_opt.limits import FILE_KEYS, STRUCTURAL_DEFAULTS, Limits
+from capaman_opt.limits import FILE_KEYS, Limits
 from capaman_opt.model.params import Load, Payload, Robot
 from capaman_opt.motion import Cubic, MotionLaw, Quintic, Sine, Table
 
@@ -228,7 +228,8 @@ class Problem:
     path : where it was read from (None for a problem built in code).
     robot, payload, load : model parameters.
     motion : the ``[motion]`` law, or None when the file has none.
-    limits : the ``[limits]``, or None when the file has none.
+    limits : the ``[limits]`` resolved (``Limits.resolved``): the package's defaults where the
+        file gives no key (``limits.given`` is empty when it has no ``[limits]``).
     export : export settings.
     raw : the TOML document as parsed.
     source : the file text, for error locations.
@@ -240,7 +241,7 @@ class Problem:
     payload: Payload | None
     load: Load | None
     motion: MotionLaw | None
-    limits: Limits | None
+    limits: Limits
     export: ExportSettings
     raw: dict
     source: Source
@@ -263,7 +264,7 @@ class Problem:
             "payload": self.payload.to_dict() if self.payload else None,
             "load": self.load.to_dict() if self.load else None,
             "motion": self.motion.describe() if self.motion else None,
-            "limits": self.limits.to_file_dict() if self.limits else None,
+            "limits": self.limits.to_file_dict(given_only=True) if self.limits.given else None,
             "export": {"rate_hz": self.export.rate_hz},
             "document": _jsonable(self.raw),
         }
@@ -313,7 +314,7 @@ def loads(text: str, path: Path | None = None) -> Problem:
     robot = _robot(Section(src, "robot", doc.get("robot")))
     payload = _payload(Section(src, "payload", doc.get("payload"))) if "payload" in doc else None
     load_ = _load(Section(src, "load", doc.get("load"))) if "load" in doc else None
-    limits = parse_limits(Section(src, "limits", doc.get("limits"))) if "limits" in doc else None
+    limits = parse_limits(Section(src, "limits", doc.get("limits"))) if "limits" in doc else Limits.resolved(None)
     ex = Section(src, "export", doc.get("export"))
     export = ExportSettings(rate_hz=ex.number("rate_hz", 1000.0, positive=True))
     ex.finish()
@@ -377,9 +378,9 @@ def _load(sec: Section) -> Load:
 def parse_limits(sec: Section) -> Limits:
     """Read a ``[limits]`` table (user units) into Limits (SI).
 
-    The machine's structural limits (cone, DK margin, force-system condition) are always
-    checked: those the table does not set take ``limits.STRUCTURAL_DEFAULTS``, marked as
-    defaults so that every report says where each bound came from.
+    The keys the table gives stand; the package's defaults (``limits.DEFAULTS``: crank
+    range, stroke, torque, speed and the structural limits) stand for the rest, marked as
+    defaults so that every report says where each bound came from (``Limits.resolved``).
     """
     sec.expect(k for k, _ in FILE_KEYS.values())
     d = {}
@@ -394,9 +395,10 @@ def parse_limits(sec: Section) -> Limits:
     if ("stall_torque_Nm" in d) != ("no_load_speed_degps" in d):
         key = "stall_torque_Nm" if "stall_torque_Nm" in d else "no_load_speed_degps"
         raise sec.error(key, "the torque-speed line needs both stall_torque_Nm and no_load_speed_degps")
-    given = Limits.from_file_dict(d)
-    unset = {name: None for name in STRUCTURAL_DEFAULTS if FILE_KEYS[name][0] not in d}
-    return replace(given, **unset).with_structural_defaults()
+    try:
+        return Limits.resolved(d)
+    except InputError as e:  # a given key against a default (alpha_min_deg = 140 under 135)
+        raise sec.locate(e) from None
 
 
 MOTION_KEYS = {

@@ -318,7 +318,7 @@ def read(opts: Options, problem: Problem | None = None) -> QuakeJob:
     q.check_axes(kw["axes"], opts, records)
     kw["processing"] = processing_settings(problem)
     if problem is not None:
-        limits, source = (problem.limits, "problem") if problem.limits is not None else (DEFAULT_LIMITS, "default")
+        limits, source = problem.limits, "problem" if problem.limits.given else "default"
         model = Model(problem.robot, problem.payload, problem.load)
         name, export_rate, as_dict = problem.name, problem.export.rate_hz, problem.to_dict()
     else:

@@ -27,7 +27,6 @@ from typing import Any, TypeVar
 
 from capaman_opt.errors import InputError
 from capaman_opt.io.problem_file import Problem, read_crank_csv
-from capaman_opt.limits import Limits
 from capaman_opt.model.model import Model
 from capaman_opt.motion import Cubic, Table
 from capaman_opt.timing.paths import CrankPath, LinearPath, MotionPath, SplinePath
@@ -178,7 +177,7 @@ def from_problem(problem: Any, model: Model | None = None) -> tuple[TimingProble
     sv = _solver(problem)
     spacing = {"grid_points": tm["grid_points"], "samples_per_segment": tm["samples_per_segment"]}
     tr = _placed(problem, lambda: Transcription(**spacing, **sv))
-    limits = problem.limits or Limits()
+    limits = problem.limits
     if model is None:
         model = Model(problem.robot, problem.payload, problem.load)
     obj = _placed(problem, lambda: Objective(kind, wt, wq))

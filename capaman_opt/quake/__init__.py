@@ -13,8 +13,8 @@ Pure core (no printing, no files). The pipeline, one module per step:
 6. ``report``: the report dictionaries; ``runs``: a whole ``quake check`` / ``quake fit``.
 7. ``fit``: the best feasible reproduction (optimal control); ``spectra``: fidelity.
 
-Defaults and tolerances are in ``defaults`` (:data:`DEFAULT_LIMITS` apply only when a
-problem has no ``[limits]`` table; a ``[limits]`` table replaces them entirely).
+Defaults and tolerances are in ``defaults`` (:data:`DEFAULT_LIMITS`: the package's
+default limits, ``limits.DEFAULTS``; a ``[limits]`` table sets the keys it gives).
 """
 
 from __future__ import annotations

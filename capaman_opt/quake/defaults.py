@@ -1,32 +1,17 @@
 """Defaults and tolerances of the earthquake reproduction, stated once.
 
-- **Default limits** (:data:`DEFAULT_LIMITS`) apply only when a problem has no
-  ``[limits]`` table; a ``[limits]`` table replaces them entirely.
+- **Default limits** (:data:`DEFAULT_LIMITS`): ``limits.DEFAULTS``, the one policy of every
+  verb; a ``[limits]`` table sets the keys it gives and these stand for the rest.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-from capaman_opt.limits import DEG, Limits
+from capaman_opt.limits import Limits
 
-#: Limits used when a problem has no ``[limits]`` table. Crank range 45..135 deg and
-#: stroke 0.04 m are MODEL.md's stated values (section 2). Torque 2 N m: about 2.5
-#: times the paper's own example peak (0.81 N m, MODEL.md section 8), a small geared
-#: motor's continuous rating. Speed 360 deg/s (60 rpm at the crank), twice the
-#: example's peak crank rate (180 deg/s). Cone 30 deg: a common ball-joint cone half
-#: angle. DK margin 1e-3 and force-system condition 1e4: the package defaults.
-DEFAULT_LIMITS = Limits(
-    torque=2.0,
-    speed=360.0 * DEG,
-    alpha_min=45.0 * DEG,
-    alpha_max=135.0 * DEG,
-    stroke=0.04,
-    cone=30.0 * DEG,
-    dk_margin=1e-3,
-    cond_max=1e4,
-    defaulted=frozenset(("torque", "speed", "alpha_min", "alpha_max", "stroke", "cone", "dk_margin", "cond_max")),
-)
+#: The package's default limits (``limits.DEFAULTS``), for runs without a problem file.
+DEFAULT_LIMITS = Limits.resolved(None)
 #: Bound on the condition number of the 3x3 translation-IK Jacobian d(x, y, z)/d(alpha):
 #: beyond it the motion is too close to the alpha = 90 deg singularity to be trusted.
 IK_COND_MAX = 1e3

@@ -265,3 +265,13 @@ def test_solver_screen_refuses_a_non_boolean(tmp_path: Path, capsys) -> None:
     assert cli.main(["optimise", str(p), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     assert str(p) in err and "screen" in err
+
+
+def test_limits_giving_only_torque_and_speed_keep_the_default_crank_range(tmp_path: Path, capsys) -> None:
+    # a new user's [limits]: torque and speed only; waypoints at 150 deg leave the default 45..135 deg range
+    p = write(tmp_path, '[path]\nwaypoints_deg = [[60, 60, 60], [150, 150, 150]]\n[objective]\nkind = "min_time"\n'
+                        "[limits]\ntorque_Nm = 1.5\nspeed_degps = 360\n")  # fmt: skip
+    assert cli.main(["optimise", str(p), "--out", str(tmp_path / "o")]) in (2, 3)
+    err = capsys.readouterr().err
+    assert "alpha_max_deg = 135" in err and "Traceback" not in err, err
+    assert not (tmp_path / "o" / "crank_table.csv").exists()

@@ -89,11 +89,11 @@ def test_summary(default_run: Path) -> None:
     assert s["problem"]["name"] == "paper_fig4"
     assert s["peaks"]["tau1_Nm"]["peak_abs"] == pytest.approx(0.8116, abs=5e-5)
     names = {lim["name"] for lim in s["limits"]}
-    # the structural limits are always checked: the cone at its default, since [limits] does not set it
-    assert names == {"crank_range", "stroke", "cone", "dk_margin", "cond"}
+    # what [limits] does not set is checked at the package's default: torque, speed, cone, ...
+    assert names == {"torque", "speed", "crank_range", "stroke", "cone", "dk_margin", "cond"}
     sources = {lim["name"]: lim["source"] for lim in s["limits"]}
-    assert sources == {"crank_range": "problem", "stroke": "problem", "cone": "default", "dk_margin": "default",
-                       "cond": "default"}  # fmt: skip
+    assert sources == {"torque": "default", "speed": "default", "crank_range": "problem", "stroke": "problem",
+                       "cone": "default", "dk_margin": "default", "cond": "default"}  # fmt: skip
     assert s["within_limits"] is True
     assert {"capaman_opt", "casadi"} <= set(s["versions"])
 

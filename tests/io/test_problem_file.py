@@ -49,7 +49,7 @@ gravity_mps2 = 9.80665
     assert r.rod_mass_kg == (0.02, 0.02, 0.02)
     assert r.platform_inertia_kgm2[2][2] == 0.009 and r.platform_inertia_kgm2[0][1] == 0.0
     assert r.coupler_length_m == Robot().coupler_length_m
-    assert p.motion is None and p.limits is None and p.export.rate_hz == 1000
+    assert p.motion is None and not p.limits.given and p.export.rate_hz == 1000  # no [limits]: the defaults
 
 
 def test_preset_inertia_is_the_declared_plate() -> None:

@@ -152,8 +152,8 @@ def test_identify_recovers_the_played_plant(logs, model, tmp_path) -> None:
 
 def test_optimised_excitation_is_well_conditioned_and_identifies(tmp_path) -> None:
     model = Model()
-    limits = Limits(torque=2.0, speed=360 * DEG, alpha_min=45 * DEG, alpha_max=135 * DEG,
-                    stroke=0.04).with_structural_defaults()  # fmt: skip
+    limits = Limits.resolved(Limits(torque=2.0, speed=360 * DEG, alpha_min=45 * DEG, alpha_max=135 * DEG,
+                                    stroke=0.04))  # fmt: skip
     spec = ExcitationSpec(period_s=5.0, harmonics=4, grid_points=40, starts=1, max_iter=15)
     res = optimise_excitation(model, limits, spec, rate_hz=500.0)
     assert res.ok and res.condition_number < 100

@@ -162,3 +162,18 @@ def test_earthquake_table_reports_the_reproduced_acceleration(tmp_path, model) -
     header, _, rows = _read_csv(out / "played.csv")
     j = header.index("t_record_s")
     assert rows[0][j] != "" and rows[-1][j] == ""  # empty on the return ramp, never NaN
+
+
+def test_a_table_plays_under_the_limits_recorded_beside_it(tmp_path, model) -> None:
+    # optimise's crank_table.json records the problem's [limits]: playback checks those, not the defaults
+    law = Cubic(np.radians([[60] * 3, [90] * 3, [60] * 3]), [0.0, 0.25, 0.5])
+    table = _write_table(tmp_path / "crank_table.csv", model, law, 0.5)
+    (tmp_path / "crank_table.json").write_text(json.dumps({"limits": [], "problem": {"limits": {"torque_Nm": 1.2}}}))
+    out = tmp_path / "out"
+    main(["playback", str(table), "--out", str(out)])
+    r = json.loads((out / "playback.json").read_text())
+    torque = {c["limit"] for c in r["limits"] if c["name"] == "torque"}
+    assert torque == {1.2}
+    assert r["limits_from"].endswith("crank_table.json")
+    # the keys the record does not give: the package's defaults (the crank range among them)
+    assert {c["source"] for c in r["limits"] if c["name"] == "crank_range"} == {"default"}
