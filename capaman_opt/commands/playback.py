@@ -20,6 +20,7 @@ import numpy as np
 
 from capaman_opt.errors import InfeasibleError, InputError
 from capaman_opt.io import export, playback_problem, problem_file
+from capaman_opt.io.crank_table import read_crank_table
 from capaman_opt.io.result_dir import result_dir
 from capaman_opt.model.model import Model
 from capaman_opt.playback import CrankTable, PlaybackResult, PlaybackSettings, play
@@ -65,9 +66,9 @@ def _table(
     args: argparse.Namespace, problem: problem_file.Problem | None, named: Path | None, model: Model
 ) -> CrankTable:
     if args.table:
-        return playback_problem.read_table(args.table)
+        return read_crank_table(args.table)
     if named is not None:
-        return playback_problem.read_table(named)
+        return read_crank_table(named)
     if problem is not None and problem.motion is not None:
         if problem.motion_options.get("optimise_times"):
             raise problem.source.error("motion", "times_s", 'the times are to be optimised ("optimise"): run '

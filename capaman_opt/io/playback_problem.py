@@ -2,15 +2,12 @@
 
 ``read_settings(problem)`` -> (PlaybackSettings, table path or None); every key is checked
 by ``Section`` (an unknown one is refused with the nearest valid name, errors carry
-file:line:key). ``read_table(path)`` reads any crank table the package writes (the
-columns of README "Outputs"; ``t_s`` and ``alpha{k}_deg`` are required, the torque
-columns and the rest are used when present, an empty field is "no value").
+file:line:key). Crank tables are read by ``io.crank_table.read_crank_table``.
 ``limits_for(problem, table)`` -> the limits a playback checks.
 """
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 import os
@@ -19,10 +16,9 @@ from pathlib import Path
 import numpy as np
 
 from capaman_opt.errors import InputError
-from capaman_opt.io.problem_file import CRANK_COLUMNS, Problem, Section
+from capaman_opt.io.problem_file import Problem, Section
 from capaman_opt.limits import Limits
 from capaman_opt.playback.drives import DEFAULT_OMEGA_EPS, Drive, Friction, PlaybackSettings
-from capaman_opt.playback.run import CrankTable
 
 PLAYBACK_KEYS = (
     "table", "kp", "ki", "kd", "bandwidth_hz", "feedforward", "servo_period_s", "torque_limit_Nm",
@@ -31,7 +27,6 @@ PLAYBACK_KEYS = (
 )  # fmt: skip
 FRICTION_KEYS = ("coulomb_Nm", "viscous_Nms", "omega_eps_radps")
 DRIVE_KEYS = ("gear_ratio", "rotor_inertia_kgm2", "inertia_feedforward")
-TAU_COLUMNS = ("tau1_Nm", "tau2_Nm", "tau3_Nm")
 DEG = math.pi / 180.0
 
 
@@ -199,79 +194,3 @@ def _recorded(rec: Path) -> dict | None:
     if isinstance(problem, dict) and isinstance(problem.get("limits"), dict):
         return problem["limits"]
     return None
-
-
-def read_table(path: str | Path) -> CrankTable:
-    """Read a crank table CSV (simulate, optimise, quake outputs, or any CSV with the crank columns).
-
-    Parameters
-    ----------
-    path : the CSV file: ``t_s, alpha1_deg, alpha2_deg, alpha3_deg`` required; ``tau{k}_Nm``
-        (all three or none) and any other numeric column used when present.
-
-    Returns
-    -------
-    CrankTable in SI. Errors name the file and line (and the column).
-    """
-    p = Path(path)
-    try:
-        with open(p, newline="", encoding="utf-8") as fh:
-            rows = [(i, r) for i, r in enumerate(csv.reader(fh), 1) if r and not r[0].lstrip().startswith("#")]
-    except FileNotFoundError:
-        raise InputError(f"{p}: no such crank table") from None
-    except (OSError, csv.Error, UnicodeDecodeError) as e:
-        raise InputError(f"{p}: cannot read the crank table ({e})") from None
-    if not rows:
-        raise InputError(f"{p}: empty crank table")
-    hline, header = rows[0]
-    header = [h.strip() for h in header]
-    missing = [c for c in CRANK_COLUMNS if c not in header]
-    if missing:
-        raise InputError(f"{p}:{hline}: missing column(s) {', '.join(missing)}; expected {', '.join(CRANK_COLUMNS)}")
-    tau_present = [c for c in TAU_COLUMNS if c in header]
-    if tau_present and len(tau_present) < 3:
-        raise InputError(f"{p}:{hline}: torque columns {', '.join(tau_present)} without the others of "
-                         f"{', '.join(TAU_COLUMNS)}")  # fmt: skip
-    required = set(CRANK_COLUMNS) | set(tau_present)
-    data = _numbers_of(p, rows[1:], header, required)
-    if data.shape[0] < 4:
-        raise InputError(f"{p}: expected at least 4 data rows, got {data.shape[0]}")
-    col = {h: data[:, j] for j, h in enumerate(header)}
-    t = col["t_s"]
-    bad = np.flatnonzero(np.diff(t) <= 0)
-    if bad.size:
-        raise InputError(f"{p}:{rows[bad[0] + 2][0]}: t_s must increase ({t[bad[0] + 1]} after {t[bad[0]]})")
-    alpha = np.column_stack([col[c] for c in CRANK_COLUMNS[1:]]) * DEG
-    tau = np.column_stack([col[c] for c in TAU_COLUMNS]) if tau_present else None
-    extra = {h: v for h, v in col.items() if h not in required}
-    return CrankTable(t=t, alpha=alpha, tau=tau, columns=extra, source=str(p))
-
-
-def _numbers_of(p: Path, body: list[tuple[int, list[str]]], header: list[str], required: set[str]) -> np.ndarray:
-    """(rows, columns) floats, NaN for an empty field; errors name the line and column."""
-    for line, r in body:
-        if len(r) != len(header):
-            raise InputError(f"{p}:{line}: expected {len(header)} fields (as the header), got {len(r)}")
-    out = np.full((len(body), len(header)), np.nan)
-    for j, col in enumerate(zip(*(r for _, r in body), strict=True)):
-        try:
-            out[:, j] = np.array(col, dtype=float)  # numpy parses the strings: fast path, no empty field
-        except ValueError:
-            out[:, j] = [_field(p, body[i][0], header[j], v, header[j] in required) for i, v in enumerate(col)]
-        bad = np.flatnonzero(~np.isfinite(out[:, j]))
-        bad = [i for i in bad if col[i].strip()]  # a NaN from an empty field means "no value"; a typed one is refused
-        if bad:
-            raise InputError(f"{p}:{body[bad[0]][0]}: column {header[j]}: non-finite value {col[bad[0]]!r}")
-    return out
-
-
-def _field(p: Path, line: int, name: str, v: str, required: bool) -> float:
-    v = v.strip()
-    if not v:
-        if required:
-            raise InputError(f"{p}:{line}: column {name} is empty")
-        return math.nan
-    try:
-        return float(v)
-    except ValueError:
-        raise InputError(f"{p}:{line}: column {name}: expected a number, got {v!r}") from None

@@ -10,7 +10,6 @@ valid one suggested.
 
 from __future__ import annotations
 
-import csv
 import math
 import re
 import tomllib
@@ -22,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from capaman_opt.errors import InputError, suggest
+from capaman_opt.io.crank_table import read_crank_table
 from capaman_opt.limits import FILE_KEYS, Limits
 from capaman_opt.model.params import Load, Payload, Robot
 from capaman_opt.motion import Cubic, MotionLaw, Quintic, Sine, Table
@@ -458,62 +458,8 @@ def parse_motion(sec: Section, base: Path, options: dict) -> MotionLaw:
     rel = sec.string("file")
     sec.finish()
     fpath = (base / rel) if not Path(rel).is_absolute() else Path(rel)
-    t, alpha = read_crank_csv(fpath)
-    return Table(t, alpha * DEG, source=str(fpath))
-
-
-CRANK_COLUMNS = ("t_s", "alpha1_deg", "alpha2_deg", "alpha3_deg")
-
-
-def read_crank_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    """Read a crank table CSV with columns ``t_s, alpha1_deg, alpha2_deg, alpha3_deg``.
-
-    Other columns are ignored (so an exported crank table can be read back).
-
-    Returns
-    -------
-    t (N,) in s and alpha (N, 3) in deg. Errors name the file and line.
-    """
-    try:
-        fh = open(path, newline="", encoding="utf-8")
-    except OSError:
-        raise InputError("cannot open the crank table", file=str(path)) from None
-    with fh:
-        try:
-            rows = list(csv.reader(fh))
-        except (csv.Error, UnicodeDecodeError) as e:
-            raise InputError(f"not a readable CSV file ({e})", file=str(path)) from None
-    rows = [(i, r) for i, r in enumerate(rows, 1) if r and not r[0].lstrip().startswith("#")]
-    if not rows:
-        raise InputError("empty crank table", file=str(path))
-    hline, header = rows[0]
-    header = [h.strip() for h in header]
-    missing = [c for c in CRANK_COLUMNS if c not in header]
-    if missing:
-        raise InputError(
-            f"missing column(s) {', '.join(missing)}; expected {', '.join(CRANK_COLUMNS)}", file=str(path), line=hline
-        )
-    idx = [header.index(c) for c in CRANK_COLUMNS]
-    data = []
-    for line, r in rows[1:]:
-        try:
-            vals = [float(r[j]) for j in idx]
-        except (ValueError, IndexError):
-            raise InputError(
-                f"expected numbers in columns {', '.join(CRANK_COLUMNS)}, got {r}", file=str(path), line=line
-            ) from None
-        if not all(math.isfinite(v) for v in vals):
-            raise InputError(f"non-finite value in {r}", file=str(path), line=line)
-        data.append(vals)
-    if len(data) < 4:
-        raise InputError(f"expected at least 4 data rows, got {len(data)}", file=str(path))
-    a = np.array(data)
-    bad = np.flatnonzero(np.diff(a[:, 0]) <= 0)
-    if bad.size:
-        raise InputError(
-            f"t_s must increase ({a[bad[0] + 1, 0]} after {a[bad[0], 0]})", file=str(path), line=rows[bad[0] + 2][0]
-        )
-    return a[:, 0], a[:, 1:]
+    table = read_crank_table(fpath)
+    return Table(table.t, table.alpha, source=table.source)
 
 
 def _jsonable(x: Any) -> Any:

@@ -26,7 +26,8 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 from capaman_opt.errors import InputError
-from capaman_opt.io.problem_file import Problem, read_crank_csv
+from capaman_opt.io.crank_table import read_crank_table
+from capaman_opt.io.problem_file import Problem
 from capaman_opt.model.model import Model
 from capaman_opt.motion import Cubic, Table
 from capaman_opt.timing.paths import CrankPath, LinearPath, MotionPath, SplinePath
@@ -119,8 +120,8 @@ def _path(problem: Problem) -> CrankPath:
         rel = sec.string("file")
         base = problem.path.parent if problem.path else None
         fpath = (base / rel) if base is not None and not rel.startswith("/") else Path(rel)
-        t, alpha = _placed(problem, lambda: read_crank_csv(fpath))
-        path: CrankPath = _placed(problem, lambda: MotionPath(Table(t, alpha * DEG, source=str(fpath))))
+        table = _placed(problem, lambda: read_crank_table(fpath))
+        path: CrankPath = _placed(problem, lambda: MotionPath(Table(table.t, table.alpha, source=table.source)))
     else:
         shape = sec.string("shape", "linear", choices=("linear", "spline"))
         w = sec.array("waypoints_deg", shape=(None, 3))

@@ -33,7 +33,7 @@ from scipy.linalg import qr
 from scipy.signal import savgol_filter
 
 from capaman_opt.errors import InfeasibleError, InputError
-from capaman_opt.io.playback_problem import _numbers_of
+from capaman_opt.io.crank_table import numbers_of
 from capaman_opt.model.dynamics import BODY_NAMES, barycentric_vector, inverse_dynamics_linear
 from capaman_opt.model.params import Load, Payload, Robot, composite_body
 from capaman_opt.playback.drives import DEFAULT_OMEGA_EPS
@@ -110,7 +110,7 @@ def read_log(path: str | Path) -> Log:
     missing = [c for c in need if c not in header]
     if missing:
         raise InputError(f"missing column(s) {', '.join(missing)}; expected {', '.join(need)}", file=str(p), line=hline)
-    data = _numbers_of(p, rows[1:], header, set(need))
+    data = numbers_of(p, rows[1:], header, set(need))
     col = {h: data[:, j] for j, h in enumerate(header)}
     body_lines = [line for line, _ in rows[1:]]
     for c in need:  # every field of the columns used must hold a number

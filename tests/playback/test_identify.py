@@ -14,6 +14,7 @@ import pytest
 from capaman_opt.cli import main
 from capaman_opt.commands.playback import played_columns
 from capaman_opt.io import export, playback_problem, problem_file
+from capaman_opt.io.crank_table import read_crank_table
 from capaman_opt.limits import Limits
 from capaman_opt.model.dynamics import barycentric_vector
 from capaman_opt.model.model import Model
@@ -239,7 +240,7 @@ def test_optimise_writes_an_excitation_crank_table(tmp_path) -> None:
                     "grid_points = 24\nstarts = 1\nmax_iter = 5\n[limits]\nalpha_min_deg = 45\nalpha_max_deg = 135\n"
                     "stroke_m = 0.04\ntorque_Nm = 2.0\n[export]\nrate_hz = 200\n")  # fmt: skip
     assert main(["optimise", str(prob), "--out", str(tmp_path / "o")]) == 0
-    table = playback_problem.read_table(tmp_path / "o" / "crank_table.csv")
+    table = read_crank_table(tmp_path / "o" / "crank_table.csv")
     assert table.t[-1] == pytest.approx(2.0) and table.tau is not None
     rec = json.loads((tmp_path / "o" / "crank_table.json").read_text())
     assert rec["objective"]["kind"] == "excitation" and rec["within_limits"]
