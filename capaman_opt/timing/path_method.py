@@ -145,6 +145,12 @@ class PathMethod:
             b["speed"] = (-np.inf, b["speed"][1] ** 2)
         return fill_bounds(rows, rows.n, b)
 
+    def pass_grid(self) -> path_pass.PassGrid:
+        """The grid and its bounds, as the reachability pass reads them (after ``prepare``)."""
+        lb, ub = self.node_bounds()
+        return path_pass.PassGrid(self.path, self.grid, self.pts, self.coef, self.flags, self.limits,
+                                  dict(self.tight), lb, ub, self.bs)  # fmt: skip
+
     def node_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Bounds on b at the nodes (1/s^2): >= 0, 0 at stops, and on constant-a grids the speed limit.
 
@@ -224,10 +230,11 @@ class PathMethod:
     ) -> Solution:
         """Solve the NLP of ``kind`` from a start ``(b, x)``: without IPOPT where ``path_pass`` is exact."""
         self.prepare()
-        if path_pass.applies(self, kind):
+        pg = self.pass_grid()
+        if path_pass.applies(pg, kind, self.tr):
             sol = (
-                path_pass.min_time(self, phase, progress) if kind == "min_time"
-                else path_pass.min_peak(self, dur, start[0], phase, progress)
+                path_pass.min_time(pg, phase, progress) if kind == "min_time"
+                else path_pass.min_peak(pg, dur, start[0], phase, progress)
             )  # fmt: skip
             if sol is not None:
                 return sol
