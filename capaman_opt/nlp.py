@@ -28,6 +28,8 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from capaman_opt.errors import InputError
+
 Progress = Callable[[dict], None]
 log = logging.getLogger(__name__)  # ``capaman-opt --verbose`` shows these lines
 
@@ -61,6 +63,21 @@ def ipopt_options(
     opts.update(more)
     opts.update(dict(extra or {}))
     return opts
+
+
+def ipopt_table(v: Any) -> dict:
+    """The one check of a user's IPOPT options table (``[solver] ipopt``, ``[quake.fit] ipopt``).
+
+    Returns a copy; raises InputError (key ``ipopt``) unless ``v`` is a table of option
+    names to numbers or strings. A boolean is refused: TOML's ``true`` is no IPOPT value
+    (IPOPT's switches are "yes"/"no"), and Python would pass it on as the number 1.
+    """
+    ok = isinstance(v, dict) and all(
+        isinstance(k, str) and isinstance(x, (int, float, str)) and not isinstance(x, bool) for k, x in v.items()
+    )
+    if not ok:
+        raise InputError(f"expected a table of IPOPT options (name = number or string), got {v!r}", key="ipopt")
+    return dict(v)
 
 
 def compiler_available() -> bool:

@@ -62,3 +62,17 @@ def test_infeasible_is_reported_not_raised() -> None:
     assert not out.success
     bad = {nlp.explain(int(i)).crank for i in out.violated(lbg, ubg)}
     assert bad == {1}
+
+
+def test_ipopt_table_is_one_check_and_refuses_booleans() -> None:
+    import pytest
+
+    from capaman_opt.errors import InputError
+    from capaman_opt.nlp import ipopt_table
+
+    opts = {"mu_init": 0.1, "max_cpu_time": 5, "linear_solver": "mumps"}
+    assert ipopt_table(opts) == opts and ipopt_table(opts) is not opts
+    for bad in ({"mu_init": True}, {"mu_init": [1]}, {1: 2}, [("mu_init", 0.1)], "mumps"):
+        with pytest.raises(InputError) as e:
+            ipopt_table(bad)
+        assert e.value.key == "ipopt"

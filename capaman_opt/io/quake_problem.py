@@ -40,6 +40,7 @@ from capaman_opt.model.model import Model
 from capaman_opt.model.params import Robot
 from capaman_opt.quake.defaults import DEFAULT_LIMITS, IK_COND_MAX, SCALE_TOL
 from capaman_opt.quake.fit import FitSettings
+from capaman_opt.quake.fit.settings import BOUNDS
 from capaman_opt.quake.ground import parse_axes
 from capaman_opt.quake.home import ALLOW_KEY, singular_home
 from capaman_opt.quake.runs import QuakeJob
@@ -104,16 +105,8 @@ def fit_settings(sec: Section) -> FitSettings:
     """
     d = FitSettings()
     kw: dict[str, Any] = {
-        "window_s": sec.number("window_s", d.window_s, positive=True),
-        "overlap_s": sec.number("overlap_s", d.overlap_s, nonnegative=True),
-        "control_dt_s": sec.number("control_dt_s", d.control_dt_s, positive=True),
-        "accel_weight": sec.number("accel_weight", d.accel_weight, positive=True),
-        "disp_weight": sec.number("disp_weight", d.disp_weight, nonnegative=True),
-        "unmapped_weight": sec.number("unmapped_weight", d.unmapped_weight, nonnegative=True),
-        "jerk_weight": sec.number("jerk_weight", d.jerk_weight, nonnegative=True),
-        "backoff_rel": sec.number("backoff_rel", d.backoff_rel, lo=0.0, hi=0.099),
-        "max_iter": sec.number("max_iter", d.max_iter, integer=True, lo=1),
-        "tol": sec.number("tol", d.tol, positive=True),
+        # typed here, ranged by FitSettings (its BOUNDS): each range declared once
+        **{k: sec.number(k, getattr(d, k), integer=k == "max_iter") for k in BOUNDS if k != "drift_bound_m"},
         "end_at_rest": sec.boolean("end_at_rest", d.end_at_rest),
         "jit": sec.boolean("jit", d.jit),
     }
@@ -122,18 +115,15 @@ def fit_settings(sec: Section) -> FitSettings:
     elif "drift_bound_m" in sec and isinstance(sec.raw("drift_bound_m"), bool):
         raise sec.error("drift_bound_m", "expected a positive bound (m), or false for no bound, got true")
     else:
-        kw["drift_bound_m"] = sec.number("drift_bound_m", d.drift_bound_m, positive=True)
+        kw["drift_bound_m"] = sec.number("drift_bound_m", d.drift_bound_m)
     per = sec.array("periods_s", None, shape=(2,))
     if per is not None:
         if not 0 < per[0] < per[1]:
             raise sec.error("periods_s", f"expected [shortest, longest] with 0 < shortest < longest, got {per}")
         kw["periods_s"] = (float(per[0]), float(per[1]))
-    opts = sec.raw("ipopt", {})
-    if not isinstance(opts, dict) or not all(isinstance(v, (int, float, str)) for v in opts.values()):
-        raise sec.error("ipopt", f"expected a table of IPOPT options (numbers or strings), got {opts!r}")
-    kw["ipopt"] = dict(opts)
+    kw["ipopt"] = sec.raw("ipopt", {})
     sec.finish()
-    try:
+    try:  # the ranges and the IPOPT table are FitSettings' own checks (settings.BOUNDS, nlp.ipopt_table)
         return FitSettings(**kw)
     except InputError as e:  # cross-field checks (e.g. overlap_s >= window_s): the error names its key
         raise sec.locate(e) from None

@@ -30,6 +30,7 @@ from capaman_opt.io.crank_table import read_crank_table
 from capaman_opt.io.problem_file import Problem
 from capaman_opt.model.model import Model
 from capaman_opt.motion import Cubic, Table
+from capaman_opt.nlp import ipopt_table
 from capaman_opt.timing.paths import CrankPath, LinearPath, MotionPath, SplinePath
 from capaman_opt.timing.problem import (
     MIN_TIME_SOLVERS,
@@ -96,11 +97,10 @@ def _solver(problem: Problem) -> dict:
     sv.expect(SOLVER_KEYS)
     max_iter = sv.number("max_iter", 3000, integer=True, lo=1)
     tol = sv.number("tol", 1e-8, positive=True)
-    ipopt = sv.raw("ipopt", {})
-    if not isinstance(ipopt, dict) or not all(
-        isinstance(k, str) and isinstance(v, (int, float, str)) and not isinstance(v, bool) for k, v in ipopt.items()
-    ):
-        raise sv.error("ipopt", "expected a table of IPOPT options (name = number or string)")
+    try:
+        ipopt = ipopt_table(sv.raw("ipopt", {}))
+    except InputError as e:
+        raise sv.locate(e) from None
     min_time = sv.string("min_time", "auto", choices=MIN_TIME_SOLVERS)
     screen = sv.boolean("screen", True)
     sv.finish()

@@ -64,3 +64,52 @@ def test_a_missing_record_of_the_problem_file_names_its_line(tmp_path) -> None:
         quake_problem.read(quake_problem.Options(records=[], problem=str(p)))
     assert (e.value.file, e.value.line, e.value.table, e.value.key) == (str(p), 4, "quake", "records")
     assert str(tmp_path / "nothere.AT2") in str(e.value) and "file not found" in str(e.value)
+
+
+def _fit_section(data: dict) -> Section:
+    return Section(Source(None, "[quake.fit]\n"), "quake.fit", data)
+
+
+@pytest.mark.parametrize("value", [-0.01, 0.0, 0.05, 0.099, 0.0995, 0.1, 0.2])
+def test_backoff_rel_has_one_bound_in_the_file_and_in_code(value: float) -> None:
+    from capaman_opt.quake.fit import FitSettings
+
+    def verdict(make) -> str | None:
+        try:
+            make()
+        except InputError as e:
+            assert e.key == "backoff_rel" and e.table == "quake.fit"
+            return e.message
+        return None
+
+    in_code = verdict(lambda: FitSettings(backoff_rel=value))
+    in_file = verdict(lambda: fit_settings(_fit_section({"backoff_rel": value})))
+    assert in_code == in_file  # the same range and the same words either way
+    assert (in_code is None) == (0 <= value < 0.1)
+    if in_code is not None:
+        assert "0 <= backoff_rel < 0.1" in in_code
+
+
+@pytest.mark.parametrize("where", ["file", "code"])
+def test_fit_ipopt_refuses_a_boolean_where_a_number_is_expected(where: str) -> None:
+    from capaman_opt.quake.fit import FitSettings
+
+    with pytest.raises(InputError) as e:
+        if where == "file":
+            fit_settings(_fit_section({"ipopt": {"mu_init": True}}))
+        else:
+            FitSettings(ipopt={"mu_init": True})
+    assert (e.value.table, e.value.key) == ("quake.fit", "ipopt")
+    assert fit_settings(_fit_section({"ipopt": {"mu_init": 0.1, "linear_solver": "mumps"}})).ipopt == {
+        "mu_init": 0.1, "linear_solver": "mumps"
+    }  # fmt: skip
+
+
+def test_solver_ipopt_refuses_a_boolean_with_its_line(tmp_path) -> None:
+    from capaman_opt.io import timing_problem
+
+    p = loads('[path]\nwaypoints_deg = [[60, 60, 60], [90, 90, 90]]\n[objective]\nkind = "min_time"\n'
+              "[solver.ipopt]\nmu_init = true\n")  # fmt: skip
+    with pytest.raises(InputError) as e:
+        timing_problem.from_problem(p)
+    assert e.value.key == "ipopt" and e.value.table == "solver" and "number or string" in e.value.message

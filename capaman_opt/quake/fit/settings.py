@@ -10,8 +10,51 @@ from typing import Any
 import numpy as np
 
 from capaman_opt.errors import InputError
+from capaman_opt.nlp import ipopt_table
 
 TABLE = "quake.fit"
+
+
+@dataclass(frozen=True)
+class Bound:
+    """The range of one numeric setting: ``lo <= v`` (``lo < v`` when ``lo_open``), and ``v <= hi``
+    (``v < hi`` when ``hi_open``); None: no bound on that side."""
+
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False
+    hi_open: bool = False
+
+    def holds(self, v: float) -> bool:
+        """True when ``v`` is in the range."""
+        above = self.lo is None or (v > self.lo if self.lo_open else v >= self.lo)
+        below = self.hi is None or (v < self.hi if self.hi_open else v <= self.hi)
+        return above and below
+
+    def words(self, key: str) -> str:
+        """The range for the user ("a number > 0", "0 <= backoff_rel < 0.1")."""
+        lo = "" if self.lo is None else f"{self.lo:g} {'<' if self.lo_open else '<='} "
+        hi = "" if self.hi is None else f" {'<' if self.hi_open else '<='} {self.hi:g}"
+        if self.hi is None:
+            return f"a number {'>' if self.lo_open else '>='} {self.lo:g}"
+        return f"{lo}{key}{hi}"
+
+
+#: The range of every numeric setting, declared once: ``FitSettings`` checks them, the
+#: problem-file reader (``io.quake_problem.fit_settings``) relies on that check.
+BOUNDS: dict[str, Bound] = {
+    "window_s": Bound(0.0, lo_open=True),
+    "overlap_s": Bound(0.0),
+    "control_dt_s": Bound(0.0, lo_open=True),
+    "accel_weight": Bound(0.0, lo_open=True),  # the fit tracks acceleration: its weight cannot be 0
+    "disp_weight": Bound(0.0),
+    "unmapped_weight": Bound(0.0),
+    "drift_bound_m": Bound(0.0, lo_open=True),
+    "jerk_weight": Bound(0.0),
+    "backoff_rel": Bound(0.0, 0.1, hi_open=True),
+    "max_iter": Bound(1),
+    "tol": Bound(0.0, lo_open=True),
+}
 
 
 def finite(v: Any) -> bool:
@@ -77,38 +120,30 @@ class FitSettings:
         def bad(key: str, what: str) -> InputError:
             return InputError(f"{what}, got {getattr(self, key)!r}", table=TABLE, key=key)
 
-        for key in ("window_s", "control_dt_s", "tol"):
+        if isinstance(self.max_iter, bool) or not isinstance(self.max_iter, int):
+            raise bad("max_iter", "expected a whole number")
+        for key, b in BOUNDS.items():
             v = getattr(self, key)
-            if key == "control_dt_s" and v is None:
+            if v is None and key in ("control_dt_s", "drift_bound_m"):  # None: chosen from the record, no bound
                 continue
-            if not finite(v) or v <= 0:
-                raise bad(key, "expected a positive number")
-        for key in ("overlap_s", "accel_weight", "disp_weight", "unmapped_weight", "jerk_weight"):
-            v = getattr(self, key)
-            if not finite(v) or v < 0:
-                raise bad(key, "expected a number >= 0")
-        if self.accel_weight == 0:
-            raise bad("accel_weight", "expected a positive weight (the fit tracks acceleration)")
+            if not finite(v) or not b.holds(v):
+                raise bad(key, f"expected {b.words(key)}")
         if self.overlap_s >= self.window_s:
             raise InputError(
                 f"must be shorter than window_s = {self.window_s:g} s, got {self.overlap_s:g}",
                 table=TABLE,
                 key="overlap_s",
             )
-        if self.drift_bound_m is not None and (not finite(self.drift_bound_m) or self.drift_bound_m <= 0):
-            raise bad("drift_bound_m", "expected a positive bound (m) or None")
-        if not finite(self.backoff_rel) or not 0 <= self.backoff_rel < 0.1:
-            raise bad("backoff_rel", "expected a fraction 0 <= backoff_rel < 0.1")
         p = tuple(self.periods_s)
         if len(p) != 2 or not all(finite(x) for x in p) or not 0 < p[0] < p[1]:
             raise bad("periods_s", "expected [shortest, longest] with 0 < shortest < longest (s)")
-        if isinstance(self.max_iter, bool) or not isinstance(self.max_iter, int) or self.max_iter < 1:
-            raise bad("max_iter", "expected a whole number >= 1")
         for key in ("end_at_rest", "jit"):
             if not isinstance(getattr(self, key), bool):
                 raise bad(key, "expected true or false")
-        if not isinstance(self.ipopt, dict) or not all(isinstance(k, str) for k in self.ipopt):
-            raise bad("ipopt", "expected a table of IPOPT options")
+        try:
+            ipopt_table(self.ipopt)
+        except InputError as e:
+            raise e.located(table=TABLE) from None
 
     def to_dict(self) -> dict:
         """JSON-friendly dictionary of the settings (file keys)."""
