@@ -17,7 +17,7 @@ import numpy as np
 
 from capaman_opt.errors import InputError
 from capaman_opt.io.problem_file import Problem, Section
-from capaman_opt.limits import Limits
+from capaman_opt.limits import FILE_KEYS, Limits
 from capaman_opt.playback.drives import DEFAULT_OMEGA_EPS, Drive, Friction, PlaybackSettings
 
 PLAYBACK_KEYS = (
@@ -186,11 +186,11 @@ def _recorded(rec: Path) -> dict | None:
     except (OSError, ValueError) as e:
         raise InputError(f"cannot read the record beside the table ({e})", file=str(rec)) from None
     used = d.get("limits_used")
-    if isinstance(used, dict):  # quake check: {"source", "values"}; the survey: the values themselves
-        return used.get("values", used)
-    if isinstance(d.get("limits"), dict):
-        return d["limits"]
     problem = d.get("problem")
-    if isinstance(problem, dict) and isinstance(problem.get("limits"), dict):
-        return problem["limits"]
-    return None
+    candidates = (
+        used.get("values", used) if isinstance(used, dict) else None,  # quake check {"source", "values"}; survey
+        d.get("limits"),  # a table of problem-file keys (optimise's "limits" is a list of checks: not this)
+        problem.get("limits") if isinstance(problem, dict) else None,  # the problem as parsed
+    )
+    keys = {k for k, _f in FILE_KEYS.values()}
+    return next((c for c in candidates if isinstance(c, dict) and c and set(c) <= keys), None)

@@ -177,3 +177,16 @@ def test_a_table_plays_under_the_limits_recorded_beside_it(tmp_path, model) -> N
     assert r["limits_from"].endswith("crank_table.json")
     # the keys the record does not give: the package's defaults (the crank range among them)
     assert {c["source"] for c in r["limits"] if c["name"] == "crank_range"} == {"default"}
+
+
+def test_a_quake_report_beside_the_table_gives_its_limits_used(tmp_path, model) -> None:
+    law = Cubic(np.radians([[60] * 3, [90] * 3, [60] * 3]), [0.0, 0.25, 0.5])
+    table = _write_table(tmp_path / "crank_table.csv", model, law, 0.5)
+    limits = {"torque": {"peak": 0.7, "limit": 2.0, "per_crank": []}}  # a report's own shape: not a [limits] table
+    used = {"source": "problem", "values": {"torque_Nm": 1.1, "stroke_m": 0.05}}
+    (tmp_path / "report.json").write_text(json.dumps({"limits": limits, "limits_used": used}))
+    out = tmp_path / "out"
+    main(["playback", str(table), "--out", str(out)])
+    r = json.loads((out / "playback.json").read_text())
+    assert {c["limit"] for c in r["limits"] if c["name"] == "torque"} == {1.1}
+    assert {c["limit"] for c in r["limits"] if c["name"] == "stroke"} == {0.05}
