@@ -50,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
     # The heavy modules load here, not at import: `capaman-opt --help` must start fast.
     from capaman_opt.io import export
     from capaman_opt.io.result_dir import result_dir
-    from capaman_opt.limits import Limits, checked_summary, describe_violation, violations
+    from capaman_opt.limits import checked_summary, describe_violation, violations
     from capaman_opt.model import Model
     from capaman_opt.plots import simulate as plots
     from capaman_opt.simulate import simulate
@@ -58,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
     problem = _problem(args)
     model = Model(problem.robot, problem.payload, problem.load)
     # Without [limits], the machine's structural limits are still checked, at their defaults.
-    limits = problem.limits if problem.limits is not None else Limits.structural()
+    limits = problem.limits  # the problem's [limits] over the package's defaults (Limits.resolved)
     rate = args.rate or problem.export.rate_hz
     sim = simulate(problem.motion, model, limits, rate_hz=rate)
     ev = sim.evaluation

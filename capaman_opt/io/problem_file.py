@@ -10,19 +10,19 @@ valid one suggested.
 
 from __future__ import annotations
 
-import csv
 import math
 import re
 import tomllib
 from collections.abc import Iterable
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from capaman_opt.errors import InputError, suggest
-from capaman_opt.limits import FILE_KEYS, STRUCTURAL_DEFAULTS, Limits
+from capaman_opt.io.crank_table import read_crank_table
+from capaman_opt.limits import FILE_KEYS, Limits
 from capaman_opt.model.params import Load, Payload, Robot
 from capaman_opt.motion import Cubic, MotionLaw, Quintic, Sine, Table
 
@@ -228,7 +228,8 @@ class Problem:
     path : where it was read from (None for a problem built in code).
     robot, payload, load : model parameters.
     motion : the ``[motion]`` law, or None when the file has none.
-    limits : the ``[limits]``, or None when the file has none.
+    limits : the ``[limits]`` resolved (``Limits.resolved``): the package's defaults where the
+        file gives no key (``limits.given`` is empty when it has no ``[limits]``).
     export : export settings.
     raw : the TOML document as parsed.
     source : the file text, for error locations.
@@ -240,7 +241,7 @@ class Problem:
     payload: Payload | None
     load: Load | None
     motion: MotionLaw | None
-    limits: Limits | None
+    limits: Limits
     export: ExportSettings
     raw: dict
     source: Source
@@ -263,7 +264,7 @@ class Problem:
             "payload": self.payload.to_dict() if self.payload else None,
             "load": self.load.to_dict() if self.load else None,
             "motion": self.motion.describe() if self.motion else None,
-            "limits": self.limits.to_file_dict() if self.limits else None,
+            "limits": self.limits.to_file_dict(given_only=True) if self.limits.given else None,
             "export": {"rate_hz": self.export.rate_hz},
             "document": _jsonable(self.raw),
         }
@@ -313,7 +314,7 @@ def loads(text: str, path: Path | None = None) -> Problem:
     robot = _robot(Section(src, "robot", doc.get("robot")))
     payload = _payload(Section(src, "payload", doc.get("payload"))) if "payload" in doc else None
     load_ = _load(Section(src, "load", doc.get("load"))) if "load" in doc else None
-    limits = parse_limits(Section(src, "limits", doc.get("limits"))) if "limits" in doc else None
+    limits = parse_limits(Section(src, "limits", doc.get("limits"))) if "limits" in doc else Limits.resolved(None)
     ex = Section(src, "export", doc.get("export"))
     export = ExportSettings(rate_hz=ex.number("rate_hz", 1000.0, positive=True))
     ex.finish()
@@ -377,9 +378,9 @@ def _load(sec: Section) -> Load:
 def parse_limits(sec: Section) -> Limits:
     """Read a ``[limits]`` table (user units) into Limits (SI).
 
-    The machine's structural limits (cone, DK margin, force-system condition) are always
-    checked: those the table does not set take ``limits.STRUCTURAL_DEFAULTS``, marked as
-    defaults so that every report says where each bound came from.
+    The keys the table gives stand; the package's defaults (``limits.DEFAULTS``: crank
+    range, stroke, torque, speed and the structural limits) stand for the rest, marked as
+    defaults so that every report says where each bound came from (``Limits.resolved``).
     """
     sec.expect(k for k, _ in FILE_KEYS.values())
     d = {}
@@ -394,9 +395,10 @@ def parse_limits(sec: Section) -> Limits:
     if ("stall_torque_Nm" in d) != ("no_load_speed_degps" in d):
         key = "stall_torque_Nm" if "stall_torque_Nm" in d else "no_load_speed_degps"
         raise sec.error(key, "the torque-speed line needs both stall_torque_Nm and no_load_speed_degps")
-    given = Limits.from_file_dict(d)
-    unset = {name: None for name in STRUCTURAL_DEFAULTS if FILE_KEYS[name][0] not in d}
-    return replace(given, **unset).with_structural_defaults()
+    try:
+        return Limits.resolved(d)
+    except InputError as e:  # a given key against a default (alpha_min_deg = 140 under 135)
+        raise sec.locate(e) from None
 
 
 MOTION_KEYS = {
@@ -456,62 +458,8 @@ def parse_motion(sec: Section, base: Path, options: dict) -> MotionLaw:
     rel = sec.string("file")
     sec.finish()
     fpath = (base / rel) if not Path(rel).is_absolute() else Path(rel)
-    t, alpha = read_crank_csv(fpath)
-    return Table(t, alpha * DEG, source=str(fpath))
-
-
-CRANK_COLUMNS = ("t_s", "alpha1_deg", "alpha2_deg", "alpha3_deg")
-
-
-def read_crank_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    """Read a crank table CSV with columns ``t_s, alpha1_deg, alpha2_deg, alpha3_deg``.
-
-    Other columns are ignored (so an exported crank table can be read back).
-
-    Returns
-    -------
-    t (N,) in s and alpha (N, 3) in deg. Errors name the file and line.
-    """
-    try:
-        fh = open(path, newline="", encoding="utf-8")
-    except OSError:
-        raise InputError("cannot open the crank table", file=str(path)) from None
-    with fh:
-        try:
-            rows = list(csv.reader(fh))
-        except (csv.Error, UnicodeDecodeError) as e:
-            raise InputError(f"not a readable CSV file ({e})", file=str(path)) from None
-    rows = [(i, r) for i, r in enumerate(rows, 1) if r and not r[0].lstrip().startswith("#")]
-    if not rows:
-        raise InputError("empty crank table", file=str(path))
-    hline, header = rows[0]
-    header = [h.strip() for h in header]
-    missing = [c for c in CRANK_COLUMNS if c not in header]
-    if missing:
-        raise InputError(
-            f"missing column(s) {', '.join(missing)}; expected {', '.join(CRANK_COLUMNS)}", file=str(path), line=hline
-        )
-    idx = [header.index(c) for c in CRANK_COLUMNS]
-    data = []
-    for line, r in rows[1:]:
-        try:
-            vals = [float(r[j]) for j in idx]
-        except (ValueError, IndexError):
-            raise InputError(
-                f"expected numbers in columns {', '.join(CRANK_COLUMNS)}, got {r}", file=str(path), line=line
-            ) from None
-        if not all(math.isfinite(v) for v in vals):
-            raise InputError(f"non-finite value in {r}", file=str(path), line=line)
-        data.append(vals)
-    if len(data) < 4:
-        raise InputError(f"expected at least 4 data rows, got {len(data)}", file=str(path))
-    a = np.array(data)
-    bad = np.flatnonzero(np.diff(a[:, 0]) <= 0)
-    if bad.size:
-        raise InputError(
-            f"t_s must increase ({a[bad[0] + 1, 0]} after {a[bad[0], 0]})", file=str(path), line=rows[bad[0] + 2][0]
-        )
-    return a[:, 0], a[:, 1:]
+    table = read_crank_table(fpath)
+    return Table(table.t, table.alpha, source=table.source)
 
 
 def _jsonable(x: Any) -> Any:

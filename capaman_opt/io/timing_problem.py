@@ -26,10 +26,11 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 from capaman_opt.errors import InputError
-from capaman_opt.io.problem_file import Problem, read_crank_csv
-from capaman_opt.limits import Limits
+from capaman_opt.io.crank_table import read_crank_table
+from capaman_opt.io.problem_file import Problem
 from capaman_opt.model.model import Model
 from capaman_opt.motion import Cubic, Table
+from capaman_opt.nlp import ipopt_table
 from capaman_opt.timing.paths import CrankPath, LinearPath, MotionPath, SplinePath
 from capaman_opt.timing.problem import (
     MIN_TIME_SOLVERS,
@@ -96,11 +97,10 @@ def _solver(problem: Problem) -> dict:
     sv.expect(SOLVER_KEYS)
     max_iter = sv.number("max_iter", 3000, integer=True, lo=1)
     tol = sv.number("tol", 1e-8, positive=True)
-    ipopt = sv.raw("ipopt", {})
-    if not isinstance(ipopt, dict) or not all(
-        isinstance(k, str) and isinstance(v, (int, float, str)) and not isinstance(v, bool) for k, v in ipopt.items()
-    ):
-        raise sv.error("ipopt", "expected a table of IPOPT options (name = number or string)")
+    try:
+        ipopt = ipopt_table(sv.raw("ipopt", {}))
+    except InputError as e:
+        raise sv.locate(e) from None
     min_time = sv.string("min_time", "auto", choices=MIN_TIME_SOLVERS)
     screen = sv.boolean("screen", True)
     sv.finish()
@@ -120,8 +120,8 @@ def _path(problem: Problem) -> CrankPath:
         rel = sec.string("file")
         base = problem.path.parent if problem.path else None
         fpath = (base / rel) if base is not None and not rel.startswith("/") else Path(rel)
-        t, alpha = _placed(problem, lambda: read_crank_csv(fpath))
-        path: CrankPath = _placed(problem, lambda: MotionPath(Table(t, alpha * DEG, source=str(fpath))))
+        table = _placed(problem, lambda: read_crank_table(fpath))
+        path: CrankPath = _placed(problem, lambda: MotionPath(Table(table.t, table.alpha, source=table.source)))
     else:
         shape = sec.string("shape", "linear", choices=("linear", "spline"))
         w = sec.array("waypoints_deg", shape=(None, 3))
@@ -178,7 +178,7 @@ def from_problem(problem: Any, model: Model | None = None) -> tuple[TimingProble
     sv = _solver(problem)
     spacing = {"grid_points": tm["grid_points"], "samples_per_segment": tm["samples_per_segment"]}
     tr = _placed(problem, lambda: Transcription(**spacing, **sv))
-    limits = problem.limits or Limits()
+    limits = problem.limits
     if model is None:
         model = Model(problem.robot, problem.payload, problem.load)
     obj = _placed(problem, lambda: Objective(kind, wt, wq))

@@ -13,6 +13,7 @@ import pytest
 
 from capaman_opt.cli import main
 from capaman_opt.io import export, playback_problem, problem_file
+from capaman_opt.io.crank_table import read_crank_table
 from capaman_opt.limits import Limits
 from capaman_opt.model.dynamics import barycentric_vector
 from capaman_opt.model.model import Model
@@ -151,8 +152,8 @@ def test_identify_recovers_the_played_plant(logs, model, tmp_path) -> None:
 
 def test_optimised_excitation_is_well_conditioned_and_identifies(tmp_path) -> None:
     model = Model()
-    limits = Limits(torque=2.0, speed=360 * DEG, alpha_min=45 * DEG, alpha_max=135 * DEG,
-                    stroke=0.04).with_structural_defaults()  # fmt: skip
+    limits = Limits.resolved(Limits(torque=2.0, speed=360 * DEG, alpha_min=45 * DEG, alpha_max=135 * DEG,
+                                    stroke=0.04))  # fmt: skip
     spec = ExcitationSpec(period_s=5.0, harmonics=4, grid_points=40, starts=1, max_iter=15)
     res = optimise_excitation(model, limits, spec, rate_hz=500.0)
     assert res.ok and res.condition_number < 100
@@ -238,7 +239,7 @@ def test_optimise_writes_an_excitation_crank_table(tmp_path) -> None:
                     "grid_points = 24\nstarts = 1\nmax_iter = 5\n[limits]\nalpha_min_deg = 45\nalpha_max_deg = 135\n"
                     "stroke_m = 0.04\ntorque_Nm = 2.0\n[export]\nrate_hz = 200\n")  # fmt: skip
     assert main(["optimise", str(prob), "--out", str(tmp_path / "o")]) == 0
-    table = playback_problem.read_table(tmp_path / "o" / "crank_table.csv")
+    table = read_crank_table(tmp_path / "o" / "crank_table.csv")
     assert table.t[-1] == pytest.approx(2.0) and table.tau is not None
     rec = json.loads((tmp_path / "o" / "crank_table.json").read_text())
     assert rec["objective"]["kind"] == "excitation" and rec["within_limits"]
