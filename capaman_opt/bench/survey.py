@@ -98,7 +98,7 @@ def peer_download_line(print_line: Callable[[str], None] = print, copies: int = 
                 lines[1] = lines[1].rstrip("\r\n") + f" (copy {k})\n"  # the header's description line
                 (d / f.name).write_text("".join(lines))
         args = [sys.executable, "-c", "import sys; from capaman_opt.cli import main; sys.exit(main())", "quake",
-                "survey", tmp + "/", "--length-scale", "0.05",
+                "survey", *sorted(str(d) for d in Path(tmp).iterdir()), "--length-scale", "0.05",
                 "--workers", str(workers), "--out", f"{tmp}/out"]  # fmt: skip
         t0 = time.perf_counter()
         done = subprocess.run(args, capture_output=True, text=True, check=False)
