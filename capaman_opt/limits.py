@@ -18,6 +18,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -293,6 +294,33 @@ class LimitCheck:
         d = asdict(self)
         d["ok"] = self.ok
         return d
+
+
+def limits_report(checks: Sequence[LimitCheck], t_record: Callable[[LimitCheck], float] | None = None) -> dict:
+    """The one ``"limits"`` shape of every output: per limit name, the worst crank's entry and, for a limit
+    checked per crank, ``per_crank`` (each entry: checked, peak, limit, margin, margin_rel, t_s, crank, unit,
+    label, ok, source, side; ``t_record_s`` too when ``t_record`` gives the record time of a check's worst
+    sample)."""
+    by: dict[str, list[LimitCheck]] = {}
+    for c in checks:
+        by.setdefault(c.name, []).append(c)
+
+    def entry(c: LimitCheck) -> dict:
+        e = {"checked": True, "peak": c.peak, "limit": c.limit, "margin": c.margin, "margin_rel": c.margin_rel,
+             "t_s": c.t_s, "crank": c.crank, "unit": c.unit, "label": c.label, "ok": c.ok, "source": c.source,
+             "side": c.side}  # fmt: skip
+        if t_record is not None:
+            tr = t_record(c)
+            e["t_record_s"] = tr if math.isfinite(tr) else None
+        return e
+
+    out: dict[str, dict] = {}
+    for name, cs in by.items():
+        e = entry(min(cs, key=lambda c: c.margin_rel))
+        if len(cs) > 1 or cs[0].crank is not None:
+            e["per_crank"] = [entry(c) for c in cs]
+        out[name] = e
+    return out
 
 
 def _words(kind: LimitKind, crank: int | None) -> str:

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from capaman_opt.errors import InputError
-from capaman_opt.limits import LimitCheck, Limits, check
+from capaman_opt.limits import LimitCheck, Limits, check, limits_report
 from capaman_opt.model.model import Evaluation, Model
 from capaman_opt.motion import MotionLaw, uniform_times
 
@@ -38,7 +38,7 @@ class Simulation:
         """The record of summary.json (versions added by the writer); ``peaks`` of every exported column."""
         ev = self.evaluation
         return {"problem": problem, "samples": ev.traj.n, "rate_hz": rate_hz, "duration_s": ev.traj.duration,
-                "peaks": peaks, "limits": [c.to_dict() for c in self.checks],
+                "peaks": peaks, "limits": limits_report(self.checks),
                 "within_limits": all(c.ok for c in self.checks)}  # fmt: skip
 
 

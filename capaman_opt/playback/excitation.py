@@ -24,7 +24,7 @@ import casadi as ca
 import numpy as np
 
 from capaman_opt.errors import InfeasibleError
-from capaman_opt.limits import LimitCheck, Limits, check
+from capaman_opt.limits import LimitCheck, Limits, check, limits_report
 from capaman_opt.model.model import Evaluation, Model
 from capaman_opt.motion import Trajectory
 from capaman_opt.playback.identify import N_PARAMS, Regressor, scaled_condition
@@ -119,7 +119,7 @@ class ExcitationResult:
             "motion": self.motion.to_dict() | {"law": "finite Fourier series per crank (Swevers et al. 1997), "
                                                "starts and ends at rest", "periods": spec.periods},
             "optimal": True, "duration_s": self.evaluation.traj.duration,
-            "limits": [c.to_dict() for c in self.checks], "within_limits": self.ok,
+            "limits": limits_report(self.checks), "within_limits": self.ok,
             "starts": self.starts, "stats": self.stats, "settings": spec.__dict__,
             "crank_table": {"file": "crank_table.csv", "rate_hz": rate_hz, "rows": n}, "problem": problem,
         }  # fmt: skip

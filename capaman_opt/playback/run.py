@@ -20,7 +20,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from capaman_opt.errors import InfeasibleError, InputError
-from capaman_opt.limits import LimitCheck, Limits, check
+from capaman_opt.limits import LimitCheck, Limits, check, limits_report
 from capaman_opt.model.forward import ForwardDynamics, forward_dynamics, stable_substeps
 from capaman_opt.model.model import Evaluation, Model
 from capaman_opt.motion import MotionLaw, Table, Trajectory
@@ -152,7 +152,7 @@ class PlaybackResult:
             "linear_loop": {"spectral_radius": self.linear.spectral_radius,
                             "alpha_deg": np.degrees(self.reference.alpha[0]).tolist(),
                             "effective_inertia_kgm2": np.diag(self.linear.M0).tolist()},
-            "limits": [c.to_dict() for c in self.checks],
+            "limits": limits_report(self.checks),
             "within_limits": all(c.ok for c in self.checks),
             "table_check": self.table_check, "stats": self.stats, "problem": problem,
         }  # fmt: skip

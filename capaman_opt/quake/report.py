@@ -18,6 +18,7 @@ import numpy as np
 
 from capaman_opt.ground_motion.spectra import compare_displacement
 from capaman_opt.limits import DEG, LimitCheck, Limits
+from capaman_opt.limits import limits_report as limits_report_of
 from capaman_opt.model.model import Evaluation
 from capaman_opt.quake.defaults import IK_TOL
 
@@ -54,31 +55,6 @@ def parasitic(ev: Evaluation | None, home_pose: np.ndarray, t_record: np.ndarray
     return out
 
 
-def entry(c: LimitCheck, t_record: float) -> dict:
-    """One limit's report entry; ``t_record`` the record time of its worst sample (NaN: none)."""
-    return {
-        "checked": True,
-        "peak": c.peak,
-        "limit": c.limit,
-        "margin": c.margin,
-        "margin_rel": c.margin_rel,
-        "t_s": c.t_s,
-        "t_record_s": finite_or_none(t_record),
-        "crank": c.crank,
-        "unit": c.unit,
-        "label": c.label,
-        "ok": c.ok,
-        "source": c.source,
-    }
-
-
-def _by_name(checks: list[LimitCheck]) -> dict[str, list[LimitCheck]]:
-    by: dict[str, list[LimitCheck]] = {}
-    for c in checks:
-        by.setdefault(c.name, []).append(c)
-    return by
-
-
 def limits_report(qc: QuakeCheck) -> dict[str, dict]:
     """Per limit name: the worst crank's entry (peak, limit, margin, t_s, t_record_s, crank) plus ``per_crank``.
 
@@ -92,13 +68,7 @@ def limits_report(qc: QuakeCheck) -> dict[str, dict]:
         i = c.index if c.name in ("ik", "ik_cond") else int(idx[c.index])
         return float(tr[i]) if 0 <= i < len(tr) else math.nan
 
-    out: dict[str, dict] = {}
-    for name, cs in _by_name(qc.checks).items():
-        w = min(cs, key=lambda c: c.margin_rel)
-        e = entry(w, t_rec(w))
-        if len(cs) > 1 or cs[0].crank is not None:
-            e["per_crank"] = [entry(c, t_rec(c)) for c in cs]
-        out[name] = e
+    out = limits_report_of(qc.checks, t_rec)
     if qc.evaluation is not None:
         out.update({k: v for k, v in unlimited_peaks(qc.evaluation, tr[idx]).items() if k not in out})
     return out
@@ -133,12 +103,8 @@ def unlimited_peaks(ev: Evaluation, t_record: np.ndarray) -> dict[str, dict]:
 
 
 def fit_limits_report(checks: list[LimitCheck], t: np.ndarray, t_record: np.ndarray) -> dict[str, dict]:
-    """Per limit name: the worst crank's entry of a fit's dense check (``t``, ``t_record`` its samples)."""
-    out = {}
-    for name, cs in _by_name(checks).items():
-        w = min(cs, key=lambda c: c.margin_rel)
-        out[name] = entry(w, float(t_record[int(np.argmin(np.abs(t - w.t_s)))]))
-    return out
+    """The fit's dense check in the one limits shape (``t``, ``t_record`` its samples)."""
+    return limits_report_of(checks, lambda c: float(t_record[int(np.argmin(np.abs(t - c.t_s)))]))
 
 
 def check_report(qc: QuakeCheck) -> dict:

@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from capaman_opt.errors import InputError
-from capaman_opt.limits import LimitCheck, Limits
+from capaman_opt.limits import LimitCheck, Limits, limits_report
 from capaman_opt.model.model import Evaluation, Model
 from capaman_opt.motion import Trajectory
 from capaman_opt.nlp import ipopt_options
@@ -311,14 +311,14 @@ class TimingResult:
             "duration_s": self.duration,
             "min_duration_s": self.min_duration,
             "solver": dict(self.stats),
-            "limits": [c.to_dict() for c in self.checks],
+            "limits": limits_report(self.checks),
             "initial": None
             if ini is None
             else {
                 "label": ini.label,
                 "duration_s": ini.schedule.duration,
                 "objective_value": ini.objective_value,
-                "limits": [c.to_dict() for c in ini.checks],
+                "limits": limits_report(ini.checks),
             },
         }
 

@@ -48,8 +48,11 @@ def test_problem_runs_and_its_table_reproduces_itself(name: str, tmp_path: Path,
     assert rec["optimal"] is True and rec["status"] == "optimal"
     assert rec["objective"]["kind"] == rec["problem"]["document"]["objective"]["kind"]
     assert rec["versions"]["casadi"] and rec["versions"]["capaman_opt"]
-    assert all(c["ok"] for c in rec["limits"])
-    assert {"peak", "limit", "margin", "t_s"} <= set(rec["limits"][0])
+    assert all(c["ok"] for c in rec["limits"].values())
+    for e in rec["limits"].values():  # the one limits shape of every output
+        assert {"peak", "limit", "margin", "t_s", "crank", "source"} <= set(e)
+        assert all(c["peak"] <= e["peak"] or c["margin_rel"] >= e["margin_rel"] for c in e.get("per_crank", []))
+    assert len(rec["limits"]["torque"]["per_crank"]) == 3
     tab = read_table(out / "crank_table.csv")
     t = tab["t_s"]
     np.testing.assert_allclose(t, np.arange(len(t)) * 1e-3, rtol=0, atol=1e-12)  # one row per 1 kHz period

@@ -88,10 +88,10 @@ def test_summary(default_run: Path) -> None:
     s = json.loads((default_run / "summary.json").read_text())
     assert s["problem"]["name"] == "paper_fig4"
     assert s["peaks"]["tau1_Nm"]["peak_abs"] == pytest.approx(0.8116, abs=5e-5)
-    names = {lim["name"] for lim in s["limits"]}
+    names = set(s["limits"])  # the one limits shape: per limit name, the worst crank's entry (+ per_crank)
     # what [limits] does not set is checked at the package's default: torque, speed, cone, ...
     assert names == {"torque", "speed", "crank_range", "stroke", "cone", "dk_margin", "cond"}
-    sources = {lim["name"]: lim["source"] for lim in s["limits"]}
+    sources = {name: lim["source"] for name, lim in s["limits"].items()}
     assert sources == {"torque": "default", "speed": "default", "crank_range": "problem", "stroke": "problem",
                        "cone": "default", "dk_margin": "default", "cond": "default"}  # fmt: skip
     assert s["within_limits"] is True

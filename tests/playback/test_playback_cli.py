@@ -172,11 +172,11 @@ def test_a_table_plays_under_the_limits_recorded_beside_it(tmp_path, model) -> N
     out = tmp_path / "out"
     main(["playback", str(table), "--out", str(out)])
     r = json.loads((out / "playback.json").read_text())
-    torque = {c["limit"] for c in r["limits"] if c["name"] == "torque"}
-    assert torque == {1.2}
+    torque = {c["limit"] for c in r["limits"]["torque"]["per_crank"]}
+    assert torque == {1.2} and r["limits"]["torque"]["limit"] == 1.2
     assert r["limits_from"].endswith("crank_table.json")
     # the keys the record does not give: the package's defaults (the crank range among them)
-    assert {c["source"] for c in r["limits"] if c["name"] == "crank_range"} == {"default"}
+    assert {c["source"] for c in r["limits"]["crank_range"]["per_crank"]} == {"default"}
 
 
 def test_a_quake_report_beside_the_table_gives_its_limits_used(tmp_path, model) -> None:
@@ -188,5 +188,5 @@ def test_a_quake_report_beside_the_table_gives_its_limits_used(tmp_path, model) 
     out = tmp_path / "out"
     main(["playback", str(table), "--out", str(out)])
     r = json.loads((out / "playback.json").read_text())
-    assert {c["limit"] for c in r["limits"] if c["name"] == "torque"} == {1.1}
-    assert {c["limit"] for c in r["limits"] if c["name"] == "stroke"} == {0.05}
+    assert {c["limit"] for c in r["limits"]["torque"]["per_crank"]} == {1.1}
+    assert {c["limit"] for c in r["limits"]["stroke"]["per_crank"]} == {0.05}
