@@ -23,3 +23,25 @@ def private_cache(monkeypatch, folder: Path, owner, name: str, count=lambda *a, 
 
     monkeypatch.setattr(owner, name, counted)
     return runs
+
+
+PEER_DOWNLOAD = ROOT / "tests" / "data" / "peer_download"  # a real PEER NGA-West2 download, as it came
+
+
+def peer_metadata() -> dict[str, dict[str, str]]:
+    """PEER's metadata rows of the shared download's ``_SearchResults.csv`` by RSN, read with the csv module
+    (independently of the package's reader): the reference the catalogue and intensity tests compare with."""
+    import csv
+    import io
+
+    lines = (PEER_DOWNLOAD / "_SearchResults.csv").read_text().splitlines()
+    start = next(i for i, ln in enumerate(lines) if "Summary of Metadata of Selected Records" in ln) + 1
+    block = []
+    for ln in lines[start:]:
+        if not ln.strip():
+            break
+        block.append(ln)
+    rows = list(csv.reader(io.StringIO("\n".join(block)), skipinitialspace=True))
+    head = [h.strip() for h in rows[0]]
+    out = [dict(zip(head, (c.strip() for c in r), strict=False)) for r in rows[1:]]
+    return {r["Record Sequence Number"]: r for r in out}

@@ -9,18 +9,15 @@ rounded to 0.1 m/s.
 
 from __future__ import annotations
 
-import csv
-import io
 import math
 
 import numpy as np
 import pytest
-from testdata import ROOT
+from testdata import PEER_DOWNLOAD as PEER
+from testdata import peer_metadata
 
 from capaman_opt.ground_motion.intensity import G0, arias_intensity, cav, intensity, significant_duration
 from capaman_opt.io.records import read_record
-
-PEER = ROOT / "tests" / "data" / "peer_download"
 
 
 def test_a_sine_has_its_closed_form_arias_intensity_and_cav() -> None:
@@ -47,20 +44,7 @@ def test_a_quiet_stretch_before_the_shaking_does_not_count() -> None:
     assert significant_duration(a, dt) == pytest.approx(significant_duration(burst, dt), abs=dt)
 
 
-def _peer_rows() -> list[dict[str, str]]:
-    lines = (PEER / "_SearchResults.csv").read_text().splitlines()
-    start = next(i for i, ln in enumerate(lines) if "Summary of Metadata of Selected Records" in ln) + 1
-    block = []
-    for ln in lines[start:]:
-        if not ln.strip():
-            break
-        block.append(ln)
-    rows = list(csv.reader(io.StringIO("\n".join(block)), skipinitialspace=True))
-    head = [h.strip() for h in rows[0]]
-    return [dict(zip(head, (c.strip() for c in r), strict=False)) for r in rows[1:]]
-
-
-@pytest.mark.parametrize("row", _peer_rows(), ids=lambda r: f"RSN{r['Record Sequence Number']}")
+@pytest.mark.parametrize("row", list(peer_metadata().values()), ids=lambda r: f"RSN{r['Record Sequence Number']}")
 def test_durations_and_arias_intensity_are_peers(row: dict[str, str]) -> None:
     ims = []
     for key in ("Horizontal-1 Acc. Filename", "Horizontal-2 Acc. Filename"):

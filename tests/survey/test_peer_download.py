@@ -7,39 +7,23 @@ References: PEER's own ``_SearchResults.csv`` beside the records, read here with
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 import shutil
 import zipfile
 from pathlib import Path
 
 import pytest
-from testdata import RECORDS, ROOT
+from testdata import PEER_DOWNLOAD as PEER
+from testdata import RECORDS, peer_metadata
 
 from capaman_opt.cli import main
 from capaman_opt.io import catalogue as cat
 
-PEER = ROOT / "tests" / "data" / "peer_download"
 FAST = ["--length-scale", "0.05", "--record-window", "0,10", "--no-search", "--workers", "0"]
 CATALOGUE = {"rsn": "Record Sequence Number", "earthquake": "Earthquake Name", "year": "Year",
              "station": "Station Name", "magnitude": "Magnitude", "mechanism": "Mechanism", "rjb_km": "Rjb (km)",
              "rrup_km": "Rrup (km)", "vs30_mps": "Vs30 (m/sec)", "peer_d5_95_s": "5-95% Duration (sec)",
              "peer_arias_mps": "Arias Intensity (m/sec)", "peer_scale_factor": "Scale Factor"}  # fmt: skip
-
-
-def _peer_rows() -> dict[str, dict[str, str]]:
-    lines = (PEER / "_SearchResults.csv").read_text().splitlines()
-    start = next(i for i, ln in enumerate(lines) if "Summary of Metadata of Selected Records" in ln) + 1
-    block = []
-    for ln in lines[start:]:
-        if not ln.strip():
-            break
-        block.append(ln)
-    rows = list(csv.reader(io.StringIO("\n".join(block)), skipinitialspace=True))
-    head = [h.strip() for h in rows[0]]
-    out = [dict(zip(head, (c.strip() for c in r), strict=False)) for r in rows[1:]]
-    return {r["Record Sequence Number"]: r for r in out}
 
 
 def _survey(args: list[str], out: Path, capsys: pytest.CaptureFixture) -> tuple[int, list[dict[str, str]], str]:
@@ -58,7 +42,7 @@ def folder_rows(tmp_path_factory: pytest.TempPathFactory) -> tuple[list[dict[str
 
 def test_one_row_per_rsn_and_no_companion_or_report_rows(folder_rows) -> None:
     rows, out = folder_rows
-    peer = _peer_rows()
+    peer = peer_metadata()
     assert sorted(r["rsn"] for r in rows) == sorted(peer) and len(rows) == 6
     for r in rows:
         assert r["status"] == "ok", r["error"]
@@ -70,7 +54,7 @@ def test_one_row_per_rsn_and_no_companion_or_report_rows(folder_rows) -> None:
 
 def test_catalogue_columns_are_peers(folder_rows) -> None:
     rows, _ = folder_rows
-    peer = _peer_rows()
+    peer = peer_metadata()
     for r in rows:
         p = peer[r["rsn"]]
         for col, name in CATALOGUE.items():
@@ -85,7 +69,7 @@ def test_catalogue_columns_are_peers(folder_rows) -> None:
 
 def test_durations_and_arias_are_peers(folder_rows) -> None:
     rows, _ = folder_rows
-    peer = _peer_rows()
+    peer = peer_metadata()
     for r in rows:
         p = peer[r["rsn"]]
         assert abs(float(r["d5_95_s"]) - float(p["5-95% Duration (sec)"])) <= 0.05 + 1e-9, r["set"]
