@@ -86,12 +86,13 @@ def test_folders_and_globs_take_record_files_only_and_files_as_given(tmp_path: P
     d.mkdir()
     for n in ("a.AT2", "b.DT2", "c.v2", "README.md", ".hidden.AT2"):
         (d / n).write_text("x")
-    got = [shown for _, shown in cat.expand(["d"])]
-    assert got == ["d/a.AT2", "d/b.DT2", "d/c.v2"]
-    assert [s for _, s in cat.expand(["d/*"])] == ["d/a.AT2", "d/b.DT2", "d/c.v2"]
+    dl = cat.expand(["d"])
+    assert [shown for _, shown in dl.records] == ["d/a.AT2", "d/c.v2"]
+    assert dl.companions == ["d/b.DT2"] and dl.skipped == ["d/README.md"]  # the DT2: a companion, never a row
+    assert [s for _, s in cat.expand(["d/*"]).records] == ["d/a.AT2", "d/c.v2"]
     # a named file is taken whatever its name, a missing one kept (its row will say so), duplicates once
-    assert [s for _, s in cat.expand(["d/README.md", "nope.AT2", "d/a.AT2", "d"])] == [
-        "d/README.md", "nope.AT2", "d/a.AT2", "d/b.DT2", "d/c.v2"]  # fmt: skip
+    assert [s for _, s in cat.expand(["d/README.md", "nope.AT2", "d/a.AT2", "d"]).records] == [
+        "d/README.md", "nope.AT2", "d/a.AT2", "d/c.v2"]  # fmt: skip
 
 
 @pytest.mark.parametrize(
@@ -113,15 +114,15 @@ def test_event_and_station_from_the_header(desc: str, comp: str, event: str, sta
 
 
 def test_files_group_by_folder_event_and_station() -> None:
-    files = cat.expand([str(RECORDS)])
+    files = cat.expand([str(RECORDS)]).records
     sets = group_sets(cat.file_infos(files))
     by_id = {s.id: s for s in sets}
-    # El Centro's three components form one set; the V2's three channels are one file; DT2 files stand alone
+    # El Centro's three components form one set; the V2's three channels are one file; DT2 files are companions
     assert [Path(c.file).name for c in by_id["RSN6_IMPVALL.I_I-ELC"].components] == [
         "RSN6_IMPVALL.I_I-ELC-UP.AT2", "RSN6_IMPVALL.I_I-ELC180.AT2", "RSN6_IMPVALL.I_I-ELC270.AT2"]  # fmt: skip
-    assert {"RSN6_IMPVALL.I_I-ELC-UP", "RSN6_IMPVALL.I_I-ELC180", "ce89486SampleInput", "elCentro"} <= set(by_id)
-    assert len(sets) == 9 and len({s.id for s in sets}) == 9
-    assert len(group_sets(cat.file_infos(files), by="file")) == 11
+    assert {"ce89486SampleInput", "elCentro"} <= set(by_id)
+    assert len(sets) == 7 and len({s.id for s in sets}) == 7
+    assert len(group_sets(cat.file_infos(files), by="file")) == 9
 
 
 # --------------------------------------------------------------------------- keys and rows

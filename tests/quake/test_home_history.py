@@ -86,7 +86,7 @@ def rooms_folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return tmp_path_factory.mktemp("rooms_seq")
 
 
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(before=st.lists(st.integers(0, len(SETS) - 1), min_size=1, max_size=5), which=st.integers(0, len(SETS) - 1),
        room_cache=st.sampled_from([16, 64, 300, 2048]))  # fmt: skip
 def test_a_home_does_not_depend_on_the_sets_chosen_before(

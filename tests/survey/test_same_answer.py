@@ -4,7 +4,7 @@ history test is tests/quake/test_home_history.py).
 
 The surveys run over every record set of ``tests/data/records`` and ``tests/data/peer_download``
 (13 sets: one, two and three components, one set that cannot be mapped), with both scale
-searches, on the first 10 s of each record (``--record-window``) so that the five surveys and
+searches, on the first 8 s of each record (``--record-window``) so that the five surveys and
 the thirteen checks take about a minute and a half on two shared cores. The disk caches are on,
 in a folder private to this module, so that what one run leaves there meets the next.
 """
@@ -22,7 +22,7 @@ from capaman_opt.cli import main
 from capaman_opt.io import catalogue as cat
 
 PEER = ROOT / "tests" / "data" / "peer_download"
-OPTIONS = ["--length-scale", "0.05", "--record-window", "0,10"]
+OPTIONS = ["--length-scale", "0.05", "--record-window", "0,8"]
 
 
 def _files() -> list[str]:

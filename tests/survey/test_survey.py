@@ -148,11 +148,11 @@ def test_a_folder_with_a_malformed_file_completes_with_an_error_row(tmp_path: Pa
     code, doc = _survey([str(d), *ARGS, "--workers", "0"], tmp_path / "out", capsys)
     assert code == 0
     rows = _rows(tmp_path / "out")
-    assert list(rows) == ["RSN6_IMPVALL.I_I-ELC180", "elCentro", "zz_broken"]
+    # the DT2 beside a record is its companion and the README a file that is not a record: neither is a row
+    assert list(rows) == ["elCentro", "zz_broken"]
     assert rows["elCentro"]["status"] == "ok"
     assert rows["zz_broken"]["status"] == "failed" and "zz_broken.AT2, line 5" in rows["zz_broken"]["error"]
-    assert rows["RSN6_IMPVALL.I_I-ELC180"]["status"] == "failed"
-    assert "displacement" in rows["RSN6_IMPVALL.I_I-ELC180"]["error"]
+    assert doc["survey"]["found"]["companions"] == 1 and doc["survey"]["found"]["skipped"] == [str(d / "README.md")]
 
 
 def test_a_survey_where_no_set_could_be_checked_exits_3(tmp_path: Path, capsys) -> None:
