@@ -20,7 +20,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from capaman_opt.errors import InfeasibleError, InputError
-from capaman_opt.limits import LimitCheck, Limits, check, limits_report
+from capaman_opt.limits import LimitCheck, Limits, check, checked_summary, limits_report
 from capaman_opt.model.forward import ForwardDynamics, forward_dynamics, stable_substeps
 from capaman_opt.model.model import Evaluation, Model
 from capaman_opt.motion import MotionLaw, Table, Trajectory
@@ -175,6 +175,7 @@ class PlaybackResult:
                 f"{m['rms_error_deg']:.4g} deg, platform {m['pose_error']['position_mm']['peak']:.4g} mm; saturated "
                 f"{m['saturated_s']:.4g} s"
             )
+        out.append(f"  checked: {checked_summary(self.checks)}")
         for ax, f in (self.quake or {}).get("axes", {}).items():
             sr = f["spectrum_ratio"]
             out.append(f"  {ax}: PGA ratio {f['pga_ratio']:.4f}, correlation {f['correlation']:.5f}, Sa ratio "

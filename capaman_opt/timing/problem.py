@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from capaman_opt.errors import InputError
-from capaman_opt.limits import LimitCheck, Limits, limits_report
+from capaman_opt.limits import LimitCheck, Limits, checked_summary, limits_report
 from capaman_opt.model.model import Evaluation, Model
 from capaman_opt.motion import Trajectory
 from capaman_opt.nlp import ipopt_options
@@ -295,7 +295,7 @@ class TimingResult:
         how = (f"{st.get('iterations')} IPOPT iterations in {t:.3g} s" if st.get("solver", "IPOPT") == "IPOPT"
                else f"{st.get('solver')} and {st.get('iterations')} interior-point iterations in {1e3 * t:.3g} ms")
         out = [f"{name}: {self.objective} = {self.objective_value:.6g}{unit}{cmp}; duration {self.duration:.6g} s; "
-               + how]
+               + how, f"  checked: {checked_summary(self.checks)}"]
         return out + (["  binding: " + "; ".join(self.binding)] if self.binding else [])
 
     def to_dict(self) -> dict:
