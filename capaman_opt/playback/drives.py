@@ -209,14 +209,9 @@ class PlaybackSettings:
             v = getattr(self, key)
             if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v) and ok):
                 raise InputError(f"value {v!r} is out of range ({_RANGES[key]})", table="playback", key=key)
-        if self.periods_s is not None:
-            lo, hi = self.periods_s
-            if not (0 < lo < hi):
-                raise InputError(
-                    f"expected [shortest, longest] with 0 < shortest < longest, got {list(self.periods_s)}",
-                    table="playback",
-                    key="periods_s",
-                )
+        if self.periods_s is not None and not (0 < self.periods_s[0] < self.periods_s[1]):
+            why = f"expected [shortest, longest] with 0 < shortest < longest, got {list(self.periods_s)}"
+            raise InputError(why, table="playback", key="periods_s")
 
     @property
     def encoder_step(self) -> float:

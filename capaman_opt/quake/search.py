@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TypedDict, Unpack
 
 import numpy as np
 
@@ -298,6 +299,36 @@ def _told_end(progress: Progress | None, s: ScaleSearch) -> ScaleSearch:
     return s
 
 
+class SearchOptions(TypedDict, total=False):
+    """The keyword options both scale searches take (each optional).
+
+    ``rate_hz``: the solve rate in table time (None: the record's own samples); ``ramp``: plan the
+    return ramp; ``tol``: the relative bracket width to stop at (default ``SCALE_TOL``);
+    ``ik_cond_max``: the IK condition bound; ``reuse``: a converged IK to start from where a step's
+    positions are the same (see ``feasibility.check``); ``progress``: hears of every step (see
+    ``_search``); ``start``: a scale expected feasible (the run's own), where the walk begins;
+    ``start_check``: the run's check there, when it passed (not evaluated again).
+    """
+
+    rate_hz: float | None
+    ramp: bool
+    tol: float
+    ik_cond_max: float
+    reuse: IKBase | None
+    progress: Progress | None
+    start: float | None
+    start_check: QuakeCheck | None
+
+
+def _options(o: SearchOptions) -> tuple[_Options, float, dict]:
+    """A search's options as the feasibility's, its tolerance, and the walk's keywords (refuses unknown ones)."""
+    known = set(SearchOptions.__annotations__)
+    if set(o) - known:
+        raise TypeError(f"unknown scale-search option(s) {sorted(set(o) - known)}; expected {sorted(known)}")
+    feas = _Options(o.get("rate_hz"), o.get("ramp", True), o.get("ik_cond_max", IK_COND_MAX), o.get("reuse"))
+    return feas, o.get("tol", SCALE_TOL), {k: o.get(k) for k in ("progress", "start", "start_check")}
+
+
 def max_length_scale(
     motion: RecordMotion,
     model: Model,
@@ -305,15 +336,8 @@ def max_length_scale(
     home: HomeChoice,
     *,
     time_scale: float | None = None,
-    rate_hz: float | None = None,
-    ramp: bool = True,
-    tol: float = SCALE_TOL,
     scale_range: tuple[float, float] = L_RANGE,
-    ik_cond_max: float = IK_COND_MAX,
-    reuse: IKBase | None = None,
-    progress: Progress | None = None,
-    start: float | None = None,
-    start_check: QuakeCheck | None = None,
+    **options: Unpack[SearchOptions],
 ) -> ScaleSearch:
     """The largest length scale at which the record is feasible.
 
@@ -333,7 +357,7 @@ def max_length_scale(
     ScaleSearch; value None with the reason when even the smallest scale is infeasible.
     """
     rule = "time_scale = sqrt(length_scale)" if time_scale is None else f"time_scale = {time_scale:g} (fixed)"
-    opts = _Options(rate_hz, ramp, ik_cond_max, reuse)
+    opts, tol, walk = _options(options)
 
     def feasibility(sim_of: Callable[[float], Similitude]) -> Callable[[float], _Trial]:
         return _Feasibility(motion, model, limits, home, sim_of, opts)
@@ -362,8 +386,7 @@ def max_length_scale(
     lo, hi = scale_range
     grid = lo * 10.0 ** np.arange(0, int(round(math.log10(hi / lo))) + 1)
     feas = feasibility(lambda L: Similitude(length_scale=L, time_scale=time_scale))
-    return _search("length_scale", feas, grid, rule, tol, none_feasible, progress=progress, start=start,
-                   start_check=start_check)  # fmt: skip
+    return _search("length_scale", feas, grid, rule, tol, none_feasible, **walk)
 
 
 def min_time_scale(
@@ -373,15 +396,8 @@ def min_time_scale(
     home: HomeChoice,
     *,
     length_scale: float,
-    rate_hz: float | None = None,
-    ramp: bool = True,
-    tol: float = SCALE_TOL,
     scale_range: tuple[float, float] = T_RANGE,
-    ik_cond_max: float = IK_COND_MAX,
-    reuse: IKBase | None = None,
-    progress: Progress | None = None,
-    start: float | None = None,
-    start_check: QuakeCheck | None = None,
+    **options: Unpack[SearchOptions],
 ) -> ScaleSearch:
     """The smallest (fastest) time scale at which the record stays feasible at length scale L.
 
@@ -411,10 +427,10 @@ def min_time_scale(
     def sim_of(T: float) -> Similitude:
         return Similitude(length_scale=length_scale, time_scale=T)
 
-    feas = _Feasibility(motion, model, limits, home, sim_of, _Options(rate_hz, ramp, ik_cond_max, reuse))
+    opts, tol, walk = _options(options)
+    feas = _Feasibility(motion, model, limits, home, sim_of, opts)
     lo, hi = scale_range
     grid = hi / 10.0 ** np.arange(0, int(round(math.log10(hi / lo))) + 1)
     return _search(
-        "time_scale", feas, grid, rule, tol, none_feasible, phi=lambda T: 1.0 / T**2, progress=progress, start=start,
-        start_check=start_check,
+        "time_scale", feas, grid, rule, tol, none_feasible, phi=lambda T: 1.0 / T**2, **walk,
     )
