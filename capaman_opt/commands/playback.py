@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
@@ -25,6 +26,7 @@ from capaman_opt.playback import CrankTable, PlaybackResult, PlaybackSettings, p
 from capaman_opt.playback.run import played_columns, table_from_motion
 
 from . import out_dir
+from .progress import ProgressLine
 
 _GENERIC_STEMS = ("trajectory", "crank_table", "played")
 
@@ -83,27 +85,16 @@ def _name(args: argparse.Namespace, problem: problem_file.Problem | None) -> str
     return p.parent.name if p.stem in _GENERIC_STEMS and p.parent.name else p.stem
 
 
-class _Progress:
-    """One line on stderr for long playbacks (updated in place on a terminal, by quarters otherwise)."""
+def _playing(line: ProgressLine) -> Callable[[dict], None]:
+    """The playback's progress events on the one progress line (long playbacks only: a short one is over
+    before a line would help)."""
 
-    def __init__(self) -> None:
-        self.tty = sys.stderr.isatty()
-        self.shown = 0
-        self.quarter = 0
+    def told(p: dict) -> None:
+        if p["total"] >= 10000:
+            text = f"  playing: {p['done']}/{p['total']} servo ticks ({100 * p['done'] / p['total']:.0f} %)"
+            line.show("playback", text, final=p["done"] == p["total"])
 
-    def __call__(self, done: int, n: int) -> None:
-        if n < 10000:
-            return
-        if self.tty:
-            print(f"\r  playing: {done}/{n} servo ticks ({100 * done / n:.0f} %)", end="", file=sys.stderr, flush=True)
-            self.shown = 1
-        elif done * 4 // n > self.quarter:
-            self.quarter = done * 4 // n
-            print(f"  playing: {done}/{n} servo ticks ({100 * done / n:.0f} %)", file=sys.stderr, flush=True)
-
-    def close(self) -> None:
-        if self.shown:
-            print(file=sys.stderr)
+    return told
 
 
 def run(args: argparse.Namespace) -> int:
@@ -114,10 +105,11 @@ def run(args: argparse.Namespace) -> int:
     model = Model(problem.robot, problem.payload, problem.load) if problem is not None else Model()
     table = _table(args, problem, named, model)
     limits, limits_from = playback_problem.limits_for(problem, args.table or named)
-    line = _Progress()
+    line = ProgressLine(sys.stderr)
+    told = _playing(line)
     try:
-        res = play(table, model, settings, limits, progress=line)
-        other = play(table, model, replace(settings, feedforward=not settings.feedforward), limits, progress=line) \
+        res = play(table, model, settings, limits, progress=told)
+        other = play(table, model, replace(settings, feedforward=not settings.feedforward), limits, progress=told) \
             if args.compare_feedforward else None  # fmt: skip
     finally:
         line.close()

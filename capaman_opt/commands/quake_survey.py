@@ -59,6 +59,7 @@ def run(args: argparse.Namespace) -> int:
     """``quake survey``: parse -> ``survey.run`` (sets, rows reused or computed on Dask, the document) -> write."""
     from capaman_opt.io import survey_problem
     from capaman_opt.survey import run as survey
+    from capaman_opt.survey.engine import progress_text
 
     t_start = time.perf_counter()
     prob = survey_problem.read(args.problem) if args.problem else None
@@ -71,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
     sv.attach(d)
     line = ProgressLine(sys.stderr)
     try:
-        survey.compute(sv, lambda p: line.show("survey", p.text(), final=p.done == p.total),
+        survey.compute(sv, lambda p: line.show("survey", progress_text(p), final=p["done"] == p["total"]),
                        lambda text: print(text, file=sys.stderr))  # fmt: skip
     finally:
         line.close()

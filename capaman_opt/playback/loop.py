@@ -19,7 +19,6 @@ table in chunks of ``CHUNK`` ticks, each one call of a cached ``mapaccum`` Funct
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import casadi as ca
@@ -27,6 +26,7 @@ import numpy as np
 
 from capaman_opt.caching import LRU, PerModel
 from capaman_opt.model.forward import ForwardDynamics
+from capaman_opt.nlp import Progress
 
 CHUNK = 2000  # ticks per mapaccum call: one progress report per chunk, and a bounded graph
 _PARAMS = ("kp", "ki", "kd", "f", "tau_max", "q", "delay", "T", "c_v", "c_c", "omega_eps")
@@ -170,7 +170,7 @@ def run_loop(
     alpha_ref: np.ndarray,
     tau_ff: np.ndarray,
     prm: LoopParams,
-    progress: Callable[[int, int], None] | None = None,
+    progress: Progress | None = None,
 ) -> LoopRecord:
     """Play N ticks: chunks of ``CHUNK`` ticks, one CasADi call each.
 
@@ -180,7 +180,7 @@ def run_loop(
     z0 : (15,) initial loop state (``ServoLoop.initial_state``).
     alpha_ref, tau_ff : (N, 3) reference angles (rad) and feed-forward torques (N m) at the ticks.
     prm : loop parameters.
-    progress : called with (ticks done, N) after each chunk.
+    progress : hears ``{"phase": "playback", "done": ticks done, "total": N}`` after each chunk.
 
     Returns
     -------
@@ -203,7 +203,7 @@ def run_loop(
         z = zs[:, -1]
         done += m
         if progress is not None:
-            progress(done, n)
+            progress({"phase": "playback", "done": done, "total": n})
     r = np.vstack(recs) if recs else np.zeros((0, 18))
     cols = {name: r[:, 3 * i : 3 * i + 3] for i, name in enumerate(REC)}
     return LoopRecord(

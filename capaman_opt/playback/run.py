@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -24,6 +23,7 @@ from capaman_opt.limits import LimitCheck, Limits, check, checked_summary, limit
 from capaman_opt.model.forward import ForwardDynamics, forward_dynamics, stable_substeps
 from capaman_opt.model.model import Evaluation, Model
 from capaman_opt.motion import MotionLaw, Table, Trajectory
+from capaman_opt.nlp import Progress
 from capaman_opt.playback.drives import Gains, PlaybackSettings, plant_parameters
 from capaman_opt.playback.linear import LinearLoop, closed_loop
 from capaman_opt.playback.loop import LoopParams, LoopRecord, run_loop, servo_loop
@@ -239,7 +239,7 @@ def play(
     model: Model,
     settings: PlaybackSettings,
     limits: Limits | None = None,
-    progress: Callable[[int, int], None] | None = None,
+    progress: Progress | None = None,
 ) -> PlaybackResult:
     """Play a crank table through the drives and measure the tracking.
 
@@ -251,7 +251,7 @@ def play(
     settings : drives and plant.
     limits : limits of the played motion; its ``torque`` is the saturation unless the
         settings give ``torque_limit_Nm``.
-    progress : called with (ticks done, ticks) during the loop.
+    progress : hears ``{"phase": "playback", "done", "total"}`` (servo ticks) during the loop.
 
     Returns
     -------

@@ -25,33 +25,20 @@ import os
 import pickle
 import time
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass
 from typing import Any
 
 from capaman_opt.errors import InputError
+from capaman_opt.nlp import Progress
 from capaman_opt.survey.sets import RecordSet, RunSpec, base_row, killed_row
 
 
 # --------------------------------------------------------------------------- the engine
-@dataclass
-class Progress:
-    """Where a survey stands: sets done (reused + computed) of ``total``, errors, time, estimate."""
-
-    done: int
-    total: int
-    reused: int
-    errors: int
-    elapsed_s: float
-    eta_s: float | None
-    last: str = ""
-
-    def text(self) -> str:
-        """One progress line: sets done, reused, errors, elapsed time, ETA, the last set."""
-        return (
-            f"survey: {self.done}/{self.total} sets ({self.reused} reused), {self.errors} "
-            f"error{'s' if self.errors != 1 else ''}, {_clock(self.elapsed_s)} elapsed, ETA {_clock(self.eta_s)} "
-            f"[{self.last}]"
-        )
+def progress_text(info: dict) -> str:
+    """The survey's progress event (``{"phase": "survey", "done", "total", "reused", "errors", "elapsed_s",
+    "eta_s", "last"}``) as one line: sets done, reused, errors, elapsed time, ETA, the last set."""
+    e = info["errors"]
+    return (f"survey: {info['done']}/{info['total']} sets ({info['reused']} reused), {e} error{'s' if e != 1 else ''}, "
+            f"{_clock(info['elapsed_s'])} elapsed, ETA {_clock(info['eta_s'])} [{info['last']}]")  # fmt: skip
 
 
 def _clock(s: float | None) -> str:
@@ -133,7 +120,7 @@ def run_survey(
     sets: Sequence[RecordSet],
     todo: Sequence[int],
     on_row: Callable[[int, dict], None],
-    on_progress: Callable[[Progress], None] | None = None,
+    on_progress: Progress | None = None,
     task: Callable[[RunSpec, RecordSet], dict] | None = None,
     reused_errors: int = 0,
 ) -> int:
@@ -173,8 +160,9 @@ def run_survey(
             if on_progress is not None:
                 el = time.perf_counter() - t0
                 left = len(todo) - done
-                on_progress(Progress(reused + done, total, reused, errors, el, el / done * left if left else 0.0,
-                                     sets[i].id))  # fmt: skip
+                on_progress({"phase": "survey", "done": reused + done, "total": total, "reused": reused,
+                             "errors": errors, "elapsed_s": el, "eta_s": el / done * left if left else 0.0,
+                             "last": sets[i].id})  # fmt: skip
     finally:
         if futures:  # left early: the tasks still queued or running are of no use to anyone
             with contextlib.suppress(Exception):

@@ -204,7 +204,7 @@ def _engine(client: Any, inp: SurveyInputs) -> dict:
 
 def compute(sv_: Survey, progress: Callable[[Any], None], say: Callable[[str], None]) -> None:
     """Run the missing sets on Dask; each row is stored as it arrives. ``say`` hears the engine's
-    one-line summaries (and, on Ctrl-C, where the saved rows are), ``progress`` the engine's Progress."""
+    one-line summaries (and, on Ctrl-C, where the saved rows are), ``progress`` the engine's progress events."""
     from capaman_opt.survey import engine as sv
 
     todo = sv_.todo

@@ -37,6 +37,7 @@ The problem-file reader is ``capaman_opt.io.timing_problem.from_problem`` (the e
 
 from __future__ import annotations
 
+from capaman_opt.nlp import Progress
 from capaman_opt.timing.cache import cache_info
 from capaman_opt.timing.coefficients import (
     feasible,
@@ -57,7 +58,6 @@ from capaman_opt.timing.problem import (
     Initial,
     Objective,
     PhasePlane,
-    Progress,
     Status,
     TimingProblem,
     TimingResult,

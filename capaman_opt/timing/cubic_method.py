@@ -10,12 +10,12 @@ from typing import Any
 
 import numpy as np
 
-from capaman_opt.nlp import RowInfo
+from capaman_opt.nlp import Progress, RowInfo
 from capaman_opt.timing.constraints import FAMILY_WORDS, LIMIT_KEYS, fill_bounds, limit_flags, row_bounds
 from capaman_opt.timing.cubic_nlp import NQ_ENERGY, cubic_samples, per_crank_nlp, shared_nlp
 from capaman_opt.timing.method import Solution
 from capaman_opt.timing.paths import LinearPath
-from capaman_opt.timing.problem import CubicTimesProblem, Progress, Transcription
+from capaman_opt.timing.problem import CubicTimesProblem, Transcription
 from capaman_opt.timing.schedules import LinearSchedule, PerCrankSchedule, Schedule, gauss01
 from capaman_opt.timing.verify import check_geometry, static_words
 

@@ -16,6 +16,7 @@ import numpy as np
 from capaman_opt.errors import InputError
 from capaman_opt.limits import LimitCheck, describe_violation, violations
 from capaman_opt.model.model import Evaluation
+from capaman_opt.nlp import Progress
 from capaman_opt.timing.coefficients import least_feasible_duration, max_feasible_b, path_coefficients
 from capaman_opt.timing.constraints import binding_limits, binding_words, failure_words
 from capaman_opt.timing.cubic_method import CubicMethod
@@ -26,7 +27,6 @@ from capaman_opt.timing.problem import (
     CubicTimesProblem,
     Initial,
     PhasePlane,
-    Progress,
     Status,
     TimingResult,
     Transcription,

@@ -9,9 +9,9 @@ from typing import Any, Protocol
 import numpy as np
 
 from capaman_opt import nlp
-from capaman_opt.nlp import RowInfo
+from capaman_opt.nlp import Progress, RowInfo
 from capaman_opt.timing.paths import CrankPath
-from capaman_opt.timing.problem import Progress, Transcription
+from capaman_opt.timing.problem import Transcription
 from capaman_opt.timing.schedules import Schedule
 
 

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from capaman_opt.nlp import RowInfo
+from capaman_opt.nlp import Progress, RowInfo
 from capaman_opt.timing import path_pass
 from capaman_opt.timing.coefficients import max_feasible_b, path_coefficients
 from capaman_opt.timing.constraints import (
@@ -38,7 +38,7 @@ from capaman_opt.timing.path_nlp import (
     row_values,
 )  # fmt: skip
 from capaman_opt.timing.paths import CrankPath, LinearPath, MotionPath
-from capaman_opt.timing.problem import Progress, TimingProblem, Transcription
+from capaman_opt.timing.problem import TimingProblem, Transcription
 from capaman_opt.timing.schedules import LINEAR, BlendSchedule, GridSchedule, LinearSchedule, PathSchedule, make_grid
 from capaman_opt.timing.verify import check_geometry, mvc_words, static_words
 

@@ -26,11 +26,12 @@ import numpy as np
 
 from capaman_opt import nlp
 from capaman_opt.limits import Limits
+from capaman_opt.nlp import Progress
 from capaman_opt.timing import chain, reach
 from capaman_opt.timing.constraints import fill_bounds, row_bounds
 from capaman_opt.timing.method import RowTable, Solution
 from capaman_opt.timing.path_nlp import row_points
-from capaman_opt.timing.problem import Progress, Transcription
+from capaman_opt.timing.problem import Transcription
 from capaman_opt.timing.schedules import CONST, Grid, GridSchedule
 
 PASS = "reachability pass"

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import enum
 import math
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -24,7 +23,6 @@ OBJECTIVES = ("min_time", "min_torque_squared", "min_peak_torque", "weighted")
 OBJECTIVE_UNITS = {"min_time": "s", "min_torque_squared": "N^2 m^2 s", "min_peak_torque": "N m", "weighted": ""}
 # The limits that a timing moves (the others depend on the geometry only).
 TIMING_LIMITS = ("torque", "speed", "accel", "stall_torque", "jerk", "torque_rate")
-Progress = Callable[[dict], None]
 MIN_TIME_SOLVERS = ("auto", "pass", "ipopt")
 
 
