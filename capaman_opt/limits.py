@@ -142,6 +142,13 @@ class Limits:
                 out[key] = float(f"{v / factor:.15g}")  # 30 deg, not 29.999999999999996
         return out
 
+    def summary(self) -> str:
+        """The bounds in force, for a screen summary: "torque_Nm 2 (default), stroke_m 0.04, ..."."""
+        by_key = {k: n for n, (k, _f) in FILE_KEYS.items()}
+        words = [f"{k} {v:g}" + (" (default)" if by_key[k] in self.defaulted else "")
+                 for k, v in self.to_file_dict().items()]  # fmt: skip
+        return ", ".join(words) or "nothing"
+
     @classmethod
     def from_file_dict(cls, d: dict) -> Limits:
         """Build from problem-file keys in user units (e.g. ``speed_degps``)."""

@@ -256,7 +256,8 @@ class SurveyResult:
         """The summary printed on stdout: totals, one line per set, the least motor, what was written."""
         t, sz = self.doc["totals"], self.doc["sizing"]
         out = [f"survey: {t['sets']} sets, {t['checked']} checked ({t['feasible']} feasible), {t['failed']} failed, "
-               f"{t['killed']} killed; {t['reused']} reused, {t['computed']} computed",  # fmt: skip
+               f"{t['killed']} killed; {t['reused']} reused, {t['computed']} computed",
+               f"  checked: {self.limits.summary()}",  # fmt: skip
                f"  {'set':<28}{'feasible':>9}{'max L':>9}{'binding':>13}{'min T':>9}{'peak tau':>10}  error"]
         for r in self.rows:
             feas = "-" if r.get("feasible") is None else ("yes" if r["feasible"] else "no")
