@@ -23,6 +23,7 @@ least squares by IPOPT, taken only when the unconstrained answer breaks it).
 from __future__ import annotations
 
 import csv
+import functools
 import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -32,6 +33,7 @@ import numpy as np
 from scipy.linalg import qr
 from scipy.signal import savgol_filter
 
+from capaman_opt.caching import LRU
 from capaman_opt.errors import InfeasibleError, InputError
 from capaman_opt.io.crank_table import numbers_of
 from capaman_opt.model.dynamics import BODY_NAMES, barycentric_vector, inverse_dynamics_linear
@@ -220,14 +222,12 @@ class Regressor:
         tau0 = ca.substitute(tau, theta, ca.DM.zeros(N_PARAMS))  # linear: tau = Y theta + tau_0
         self.fun = ca.Function("regressor", [q, qd, qdd], [ca.vec(y), tau0], ["alpha", "alpha_dot", "alpha_ddot"],
                                ["Y", "tau0"])  # fmt: skip
-        self._maps: dict[int, ca.Function] = {}
+        self._maps = LRU(4)  # mapped Functions by sample count (a log and its validation log)
 
     def __call__(self, alpha: np.ndarray, alpha_dot: np.ndarray, alpha_ddot: np.ndarray) -> tuple[np.ndarray, ...]:
         """(N, 3, n_params) regressor rows and (N, 3) tau_0 of N samples (SI)."""
         n = alpha.shape[0]
-        if n not in self._maps:
-            self._maps[n] = self.fun.map(n)
-        y, tau0 = self._maps[n](alpha.T, alpha_dot.T, alpha_ddot.T)
+        y, tau0 = self._maps.get(n, lambda: self.fun.map(n))(alpha.T, alpha_dot.T, alpha_ddot.T)
         y = np.asarray(y).reshape(3, N_PARAMS, n, order="F").transpose(2, 0, 1)
         return y, np.asarray(tau0).T
 
@@ -299,7 +299,6 @@ def link_point_mass_inertia(robot: Robot) -> np.ndarray:
         + np.asarray(robot.coupler_mass_kg) * b**2  # fmt: skip
 
 
-_CONSTRAINED: dict[str, ca.Function] = {}
 _TRIL = np.tril_indices(4)
 
 
@@ -310,28 +309,27 @@ def _body_of_pseudo(p4: ca.SX) -> ca.SX:
     return ca.vertcat(p4[3, 3], p4[0:3, 3], i_h[0, 0], i_h[0, 1], i_h[0, 2], i_h[1, 1], i_h[1, 2], i_h[2, 2])
 
 
+@functools.cache
 def _constrained_solver() -> ca.Function:
     """IPOPT on min |W_s x - y|^2 (through H = W_s^T W_s, g = W_s^T y) with the body written as a pseudo-inertia
     L L^T (L lower triangular: positive semi-definite by construction); the data are parameters, so the solver
     is built once per process. Body entries kept at the prior are equality constraints."""
-    if "ls" not in _CONSTRAINED:
-        nb = len(BODY_NAMES)
-        lv = ca.SX.sym("L", len(_TRIL[0]))
-        rest = ca.SX.sym("rest", N_PARAMS - nb)  # J_k and friction, scaled
-        hm = ca.SX.sym("H", N_PARAMS, N_PARAMS)
-        g = ca.SX.sym("g", N_PARAMS)
-        scale = ca.SX.sym("scale", N_PARAMS)
-        low = ca.SX.zeros(4, 4)
-        for n, (i, j) in enumerate(zip(*_TRIL, strict=True)):
-            low[i, j] = lv[n]
-        body = _body_of_pseudo(low @ low.T)
-        x = ca.vertcat(body / scale[:nb], rest)
-        nlp = {"x": ca.vertcat(lv, rest), "p": ca.vertcat(ca.vec(hm), g, scale),
-               "f": 0.5 * ca.dot(x, hm @ x) - ca.dot(g, x), "g": body / scale[:nb]}  # fmt: skip
-        opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-12,
-                "ipopt.max_iter": 3000}  # fmt: skip
-        _CONSTRAINED["ls"] = ca.nlpsol("identify_ls", "ipopt", nlp, opts)
-    return _CONSTRAINED["ls"]
+    nb = len(BODY_NAMES)
+    lv = ca.SX.sym("L", len(_TRIL[0]))
+    rest = ca.SX.sym("rest", N_PARAMS - nb)  # J_k and friction, scaled
+    hm = ca.SX.sym("H", N_PARAMS, N_PARAMS)
+    g = ca.SX.sym("g", N_PARAMS)
+    scale = ca.SX.sym("scale", N_PARAMS)
+    low = ca.SX.zeros(4, 4)
+    for n, (i, j) in enumerate(zip(*_TRIL, strict=True)):
+        low[i, j] = lv[n]
+    body = _body_of_pseudo(low @ low.T)
+    x = ca.vertcat(body / scale[:nb], rest)
+    nlp = {"x": ca.vertcat(lv, rest), "p": ca.vertcat(ca.vec(hm), g, scale),
+           "f": 0.5 * ca.dot(x, hm @ x) - ca.dot(g, x), "g": body / scale[:nb]}  # fmt: skip
+    opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-12,
+            "ipopt.max_iter": 3000}  # fmt: skip
+    return ca.nlpsol("identify_ls", "ipopt", nlp, opts)
 
 
 def constrained_fit(ws: np.ndarray, y: np.ndarray, scale: np.ndarray, lbx: np.ndarray, ubx: np.ndarray,
@@ -395,12 +393,6 @@ class Identification:
     prior: np.ndarray
     omega_eps: float
     extra: dict = field(default_factory=dict)
-
-    @property
-    def rel_std(self) -> np.ndarray:
-        """std / |value| (NaN where not identified or the value is 0)."""
-        with np.errstate(divide="ignore", invalid="ignore"):
-            return np.where(np.abs(self.theta) > 0, self.std / np.abs(self.theta), np.nan)
 
     @property
     def mass(self) -> float:
@@ -524,9 +516,9 @@ def predict(reg: Regressor, data: Smoothed, theta: np.ndarray) -> np.ndarray:
     return y @ theta + tau0
 
 
-def torque_rms_error(reg: Regressor, data: Smoothed, theta: np.ndarray) -> dict:
-    """RMS of logged minus predicted torque, per crank and over all, and the logged peak (N m)."""
-    err = data.tau - predict(reg, data, theta)
+def torque_rms_error(data: Smoothed, predicted: np.ndarray) -> dict:
+    """RMS of logged minus ``predicted`` torque (``predict``), per crank and over all, and the logged peak (N m)."""
+    err = data.tau - predicted
     return {"per_crank_Nm": np.sqrt(np.mean(err**2, axis=0)).tolist(), "all_Nm": float(np.sqrt(np.mean(err**2))),
             "peak_logged_Nm": float(np.max(np.abs(data.tau)))}  # fmt: skip
 
@@ -761,10 +753,11 @@ def identify_run(
     prior = prior_parameters(robot, payload, np.asarray(friction.viscous_Nms), np.asarray(friction.coulomb_Nm))
     ident = identify(data, reg, prior, robot)
     tables, how = identified_tables(ident, robot)
-    fit = torque_rms_error(reg, data, ident.theta)
-    fit_val = torque_rms_error(reg, val_data, ident.theta) if val_data is not None else None
-    fits = [("log " + Path(log.source).name, log.t[data.keep], data.tau, predict(reg, data, ident.theta))]
+    pred = predict(reg, data, ident.theta)
+    fit, fit_val = torque_rms_error(data, pred), None
+    fits = [("log " + Path(log.source).name, log.t[data.keep], data.tau, pred)]
     if val_data is not None:
-        fits.append(("validation " + Path(val.source).name, val.t[val_data.keep], val_data.tau,
-                     predict(reg, val_data, ident.theta)))  # fmt: skip
+        pred_val = predict(reg, val_data, ident.theta)
+        fit_val = torque_rms_error(val_data, pred_val)
+        fits.append(("validation " + Path(val.source).name, val.t[val_data.keep], val_data.tau, pred_val))
     return IdentifyRun(log, val, ident, prior, tables, how, fit, fit_val, fits, problem)
