@@ -58,6 +58,7 @@ class Survey:
     wall_s: float = 0.0
     computed: int = 0
     found: dict = field(default_factory=dict)  # PEER reports, companions (VT2/DT2) and skipped files
+    hashes: dict[str, str] = field(default_factory=dict)  # file -> SHA-256, read once (sets, row keys)
 
     @property
     def todo(self) -> list[int]:
@@ -67,13 +68,13 @@ class Survey:
     def attach(self, d: Path) -> None:
         """Open the row store in ``d``: the rows of an earlier run with the same key and files are reused."""
         self.store = cat.RowStore(d)
-        hashes = {f: cat.file_hash(f) for s in self.sets for f in s.files}
+        hashes = {f: self.hashes.get(f) or cat.file_hash(f) for s in self.sets for f in s.files}
         self.keys = [cat.row_key(self.spec, s, hashes) for s in self.sets]
         self.rows = [self.store.load(k, self.spec.key) for k in self.keys]
         self.reused = [r is not None for r in self.rows]
 
 
-def _sets(inp: SurveyInputs) -> tuple[list[RecordSet], cat.Download]:
+def _sets(inp: SurveyInputs, hashes: dict[str, str]) -> tuple[list[RecordSet], cat.Download]:
     """The record sets: RECORDS or --catalogue, else the problem's [survey] catalogue / records, [quake] records."""
     prob = inp.problem
     group = inp.group or (prob.group if prob else None) or "station"
@@ -86,7 +87,7 @@ def _sets(inp: SurveyInputs) -> tuple[list[RecordSet], cat.Download]:
             sets += cat.read_catalogue(prob.catalogue)
         elif prob.records or prob.quake_records:
             dl = cat.expand(prob.records or prob.quake_records)
-    sets += _download_sets(dl, group, inp.options["units"])
+    sets += _download_sets(dl, group, inp.options["units"], hashes)
     if not sets:
         where = " ".join(inp.records) if inp.records else "the problem's [survey] / [quake] records"
         raise InputError(
@@ -100,10 +101,10 @@ def _sets(inp: SurveyInputs) -> tuple[list[RecordSet], cat.Download]:
     return sets, dl
 
 
-def _download_sets(dl: cat.Download, group: str, units: str | None) -> list[RecordSet]:
+def _download_sets(dl: cat.Download, group: str, units: str | None, hashes: dict[str, str]) -> list[RecordSet]:
     """The record sets of what the paths held: PEER's sets as its search reports list them (each file the
     one beside its report), then the other records grouped by header (``group_sets``); a set found twice
-    (two downloads merged, the same files) is one set."""
+    (two downloads merged, the same files) is one set. ``hashes`` gains each file's SHA-256."""
     from capaman_opt.io.peer_search import read_search_results
 
     by_name: dict[str, list[tuple[str, str]]] = {}
@@ -128,10 +129,12 @@ def _download_sets(dl: cat.Download, group: str, units: str | None) -> list[Reco
         # grouping by station reads each file's header on the client; one set per file needs no reading
         infos = cat.file_infos(rest, units) if group == "station" else [FileInfo(f, s_) for f, s_ in rest]
         sets += group_sets(infos, group, taken)
+    for f in {f for st in sets for f in st.files} - hashes.keys():
+        hashes[f] = cat.file_hash(f)
     seen: set[tuple[str, ...]] = set()
     out = []
     for st in sets:  # the same files (by content) twice: one set, the first
-        key = tuple(sorted(cat.file_hash(f) for f in st.files))
+        key = tuple(sorted(hashes[f] for f in st.files))
         if key in seen and "missing" not in key:
             continue
         seen.add(key)
@@ -184,13 +187,14 @@ def prepare(inp: SurveyInputs) -> Survey:
     """Resolve and validate a survey (raises InputError for exit 2); no row is read or computed yet."""
     if inp.workers is not None and inp.workers < 0:
         raise InputError(f"--workers: expected 0 (this process) or a number of worker processes, got {inp.workers}")
-    sets, dl = _sets(inp)
+    hashes: dict[str, str] = {}
+    sets, dl = _sets(inp, hashes)
     spec = _spec(inp)
     limits, problem, pname = _problem(spec)
     _validate(spec, sets)
     name = f"{pname}" if pname else re.sub(r"[^A-Za-z0-9_.\-]+", "_", f"{sets[0].id}_survey")
     found = {"reports": [sh for _, sh in dl.reports], "companions": len(dl.companions), "skipped": dl.skipped}
-    return Survey(inp, sets, spec, limits, problem, name, found=found)
+    return Survey(inp, sets, spec, limits, problem, name, found=found, hashes=hashes)
 
 
 def _engine(client: Any, inp: SurveyInputs) -> dict:
