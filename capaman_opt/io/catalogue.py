@@ -228,9 +228,8 @@ def _take(out: Download, full: str, shown: str, named: bool) -> None:
         out.reports.append((full, shown))
     elif kind == "companion":
         out.companions.append(shown)
-    elif kind == "record" or named:
-        if (full, shown) not in out.records:
-            out.records.append((full, shown))
+    elif kind == "record" or named:  # each path once: ``expand`` took every file by its full path
+        out.records.append((full, shown))
     elif not Path(full).name.startswith("."):
         out.skipped.append(shown)
 

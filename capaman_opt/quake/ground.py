@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from capaman_opt.errors import InputError
+from capaman_opt.ground_motion.intensity import intensity, set_intensity
 from capaman_opt.ground_motion.losses import component_losses
 from capaman_opt.ground_motion.processing import ProcessingSettings, process
 from capaman_opt.ground_motion.record import Record
@@ -242,8 +243,6 @@ def intensity_report(records: Sequence[Record], motion: RecordMotion) -> dict:
     """Arias intensity, D5-75, D5-95 and CAV of each mapped component, from the record as read (every sample
     of the file) and after processing (the checked window), and of the set (the larger horizontal's, as
     PEER lists them): the ``intensity`` entry of a check's report."""
-    from capaman_opt.ground_motion.intensity import intensity, set_intensity
-
     per, raw, done = [], [], []
     by_source = {(r.source, r.component): r for r in records}
     for j, (axis, c) in enumerate(zip(motion.axes, motion.components, strict=True)):
