@@ -189,7 +189,7 @@ def _recorded(rec: Path) -> dict | None:
     problem = d.get("problem")
     candidates = (
         used.get("values", used) if isinstance(used, dict) else None,  # quake check {"source", "values"}; survey
-        d.get("limits"),  # a table of problem-file keys (optimise's "limits" is a list of checks: not this)
+        d.get("limits"),  # a table of problem-file keys (an output's own "limits", keyed by limit name, is not)
         problem.get("limits") if isinstance(problem, dict) else None,  # the problem as parsed
     )
     keys = {k for k, _f in FILE_KEYS.values()}
