@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -32,7 +33,6 @@ from capaman_opt.errors import InfeasibleError, SolverError
 from capaman_opt.io import excitation_problem, export, problem_file
 from capaman_opt.io.result_dir import result_dir
 from capaman_opt.io.timing_problem import from_problem
-from capaman_opt.plots import png_bytes
 
 from . import out_dir
 
@@ -58,14 +58,12 @@ def limit_table(checks: list) -> list[str]:
     return rows
 
 
-def render_figures(res: timing.TimingResult, limits: Any, label: str) -> dict[str, bytes]:
-    """The two figures of a result as PNG bytes (``plots.timing``, at its DPI)."""
+def figures(res: timing.TimingResult, limits: Any, label: str) -> dict[str, Callable[[], Any]]:
+    """The two figures of a result, each by its file name (``plots.timing``)."""
     from capaman_opt.plots import timing as timing_plots
 
-    return {
-        "timing.png": png_bytes(timing_plots.timing_figure(res, limits, label), timing_plots.DPI),
-        "phase_plane.png": png_bytes(timing_plots.phase_figure(res, f"{label}: phase plane"), timing_plots.DPI),
-    }
+    return {"timing.png": lambda: timing_plots.timing_figure(res, limits, label),
+            "phase_plane.png": lambda: timing_plots.phase_figure(res, f"{label}: phase plane")}  # fmt: skip
 
 
 def run(args: argparse.Namespace) -> int:
@@ -88,11 +86,12 @@ def run(args: argparse.Namespace) -> int:
         label = f"{name}: {res.objective}" + ("" if res.optimal else " (NOT OPTIMAL)")
         rate = problem.export.rate_hz
         ev = tp.model.evaluate(res.sample_rate(rate))
-        images = render_figures(res, tp.limits, label)
         rec = res.to_record(problem.to_dict(), rate, ev.traj.n) | {"versions": export.versions()}
+        from capaman_opt.plots.timing import DPI  # matplotlib loads only when there is something to draw
+
         with result_dir(d) as staged:  # the table, its record and the figures: one result
-            for fname, png in images.items():
-                export.write_bytes(staged / fname, png)
+            for fname, draw in figures(res, tp.limits, label).items():
+                export.save_figure(staged / fname, draw, DPI)
             export.write_csv(staged / "crank_table.csv", export.trajectory_columns(ev))
             export.write_json(staged / "crank_table.json", rec)
     if res.optimal:

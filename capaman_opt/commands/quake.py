@@ -31,8 +31,6 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from capaman_opt.plots import png_bytes
-
 from . import out_dir, quake_survey
 from .progress import ProgressLine, ipopt_text
 from .quake_options import add_record_options, option_values
@@ -77,18 +75,12 @@ def _job(args: argparse.Namespace) -> runs.QuakeJob:
     return quake_problem.read(opts)
 
 
-def _draw(figs: dict[str, Callable[[], Any]]) -> dict[str, bytes]:
-    """Each figure drawn to PNG bytes (matplotlib Figures, no pyplot state to close), in order."""
-    return {fname: png_bytes(make(), 110) for fname, make in figs.items()}
-
-
-def _save(d: Path, images: dict[str, bytes]) -> list[str]:
-    """Write PNG bytes into ``d`` (a result's staging folder), each file atomically; returns their names."""
+def _save(d: Path, figs: dict[str, Callable[[], Any]]) -> None:
+    """Draw each figure into ``d`` (a result's staging folder) as PNG, by its file name."""
     from capaman_opt.io import export
 
-    for fname, data in images.items():
-        export.write_bytes(d / fname, data)
-    return list(images)
+    for fname, draw in figs.items():
+        export.save_figure(d / fname, draw)
 
 
 def _check_text(info: dict) -> tuple[str, str, bool]:
@@ -158,17 +150,17 @@ def run_check(args: argparse.Namespace) -> int:
 FIT_FIGURES = ("tracking.png", "torque_speed.png", "spectra.png", "parasitic_rotation.png", "peer_displacement.png")
 
 
-def _check_figures(target: Any, qc: Any, report: dict, title: str) -> dict[str, bytes]:
-    """The check's figures as PNG bytes."""
+def _check_figures(target: Any, qc: Any, report: dict, title: str) -> dict[str, Callable[[], Any]]:
+    """The check's figures, each by its file name."""
     from capaman_opt.plots import peer as peer_plots
     from capaman_opt.plots import quake as quake_plots
 
-    return _draw({
+    return {
         "tracking.png": lambda: quake_plots.tracking(target, qc.evaluation, qc.valid, qc.violations, title),
         "torque_speed.png": lambda: quake_plots.torque_speed(qc, title),
         "parasitic_rotation.png": lambda: quake_plots.rotation(qc, title),
         **peer_plots.figures(target, peer_plots.read(report), title),
-    })  # fmt: skip
+    }  # fmt: skip
 
 
 def _fmt(v: Any) -> str:
@@ -253,8 +245,8 @@ def run_fit(args: argparse.Namespace) -> int:
     return run.exit_code
 
 
-def _fit_figures(job: runs.QuakeJob, run: runs.FitRun) -> dict[str, bytes]:
-    """The fit's figures as PNG bytes, in the order of ``FIT_FIGURES``."""
+def _fit_figures(job: runs.QuakeJob, run: runs.FitRun) -> dict[str, Callable[[], Any]]:
+    """The fit's figures, each by its file name, in the order of ``FIT_FIGURES``."""
     from capaman_opt.plots import peer as peer_plots
     from capaman_opt.plots import quake as quake_plots
     from capaman_opt.quake import fit as quake_fit
@@ -262,11 +254,11 @@ def _fit_figures(job: runs.QuakeJob, run: runs.FitRun) -> dict[str, bytes]:
     res, target, ev = run.result, run.target, run.result.evaluation
     title = f"{job.name} fit: L = {target.length_scale:.4g}, T = {target.time_scale:.4g}"
     periods = quake_fit.spectrum_periods(res, target)
-    images = _draw({
+    images = {
         "torque_speed.png": lambda: quake_plots.torque_speed_ev(ev, res.checks, job.limits, target, title),
         "tracking.png": lambda: quake_plots.tracking(target, ev, None, [], title),
         "parasitic_rotation.png": lambda: quake_plots.rotation_ev(ev, target, title),
         "spectra.png": lambda: quake_plots.spectra(target, ev, periods, title),
         **peer_plots.figures(target, job.peer, title),
-    })  # fmt: skip
+    }  # fmt: skip
     return {k: images[k] for k in FIT_FIGURES if k in images}

@@ -25,7 +25,6 @@ import orjson
 
 from capaman_opt.errors import CapamanError
 from capaman_opt.model.model import Evaluation
-from capaman_opt.plots import PNG
 
 K = (1, 2, 3)
 # The columns of the model issue's contract, in order; more may follow.
@@ -158,17 +157,19 @@ def write_bytes(path: Path, data: bytes) -> None:
         fh.write(data)
 
 
-def save_figure(path: Path, draw: Callable[[], Any]) -> None:
-    """Render a matplotlib figure made by ``draw()`` to PNG atomically."""
+def save_figure(path: Path, draw: Callable[[], Any], dpi: float = 110) -> None:
+    """Render the matplotlib figure made by ``draw()`` to PNG atomically (``plots.png_bytes``: the one PNG
+    writer), then close it (a pyplot figure; a bare ``Figure`` has nothing to close)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from capaman_opt.plots import png_bytes
+
     fig = draw()
     try:
-        with atomic_open(path, "wb") as fh:
-            fig.savefig(fh, dpi=110, **PNG)
+        write_bytes(path, png_bytes(fig, dpi))
     finally:
         plt.close(fig)
 

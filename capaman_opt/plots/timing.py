@@ -9,13 +9,11 @@ limits can be met at each sigma). Units on every axis.
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from capaman_opt.limits import Limits
-from capaman_opt.plots import png_bytes
 from capaman_opt.timing import TimingResult
 
 if TYPE_CHECKING:  # matplotlib is imported when a figure is made (it takes a third of a second)
@@ -30,14 +28,6 @@ def _figure(**kw) -> Figure:
     from matplotlib.figure import Figure
 
     return Figure(**kw)  # no pyplot: nothing to register or close, and a lighter import
-
-
-def save_png(path: Path, fig: Figure) -> None:
-    """Write a figure as PNG atomically (Agg)."""
-    from capaman_opt.io.export import atomic_open
-
-    with atomic_open(Path(path), "wb") as fh:
-        fh.write(png_bytes(fig, DPI))
 
 
 def timing_figure(result: TimingResult, limits: Limits | None = None, title: str = "") -> Figure:
@@ -151,9 +141,3 @@ def phase_figure(result: TimingResult, title: str = "") -> Figure:
     a.legend(fontsize=8, loc="upper right")
     a.set_title((title or "phase plane") + (f"\n{ph.note}" if ph.note else ""), fontsize=9, loc="left")
     return fig
-
-
-def draw_files(folder: Path, result: TimingResult, limits: Limits | None, label: str) -> None:
-    """Render ``timing.png`` and ``phase_plane.png`` of a result into ``folder`` (atomic writes)."""
-    save_png(Path(folder) / "timing.png", timing_figure(result, limits, label))
-    save_png(Path(folder) / "phase_plane.png", phase_figure(result, f"{label}: phase plane"))
