@@ -97,6 +97,10 @@ def response_spectrum(accel: ArrayLike, dt: float, periods: ArrayLike, damping: 
     return out
 
 
+#: The band of the spectral acceptance figure ``sa_within_10pct``: |Sa achieved / Sa target - 1| <= 10 %.
+SA_BAND = 0.1
+
+
 def _default_periods(dt: float, n: int) -> FloatArray:
     """30 log-spaced periods from max(0.05 s, 10 dt) to min(4 s, duration / 4)."""
     lo = max(0.05, 10.0 * dt)
@@ -132,9 +136,11 @@ def fidelity(
     dict
         ``pga_ratio`` (max|achieved| / max|target|), ``rms_error`` (RMS of the
         difference, m/s^2), ``rms_error_rel`` (divided by the RMS of the target),
-        ``correlation`` (Pearson; NaN if a history is constant) and
-        ``spectrum_ratio``: ``{"periods_s", "target_Sa", "achieved_Sa" (m/s^2),
-        "ratio_mean", "ratio_min", "ratio_max", "damping"}`` of achieved / target Sa.
+        ``correlation`` (Pearson; NaN if a history is constant), ``sa_within_10pct``
+        (the share, 0..1, of the periods where the achieved Sa is within +-10 % of the
+        target's: shake-table practice's acceptance figure) and ``spectrum_ratio``:
+        ``{"periods_s", "target_Sa", "achieved_Sa" (m/s^2), "ratio_mean",
+        "ratio_min", "ratio_max", "damping"}`` of achieved / target Sa.
     """
     tgt = as_series(target_accel, "target_accel")
     ach = as_series(achieved_accel, "achieved_accel")
@@ -154,6 +160,7 @@ def fidelity(
         "rms_error": diff_rms,
         "rms_error_rel": diff_rms / rms(tgt),
         "correlation": pearson(tgt, ach),
+        "sa_within_10pct": float(np.mean(np.abs(ratio - 1.0) <= SA_BAND)),
         "spectrum_ratio": {
             "periods_s": np.atleast_1d(per).tolist(),
             "target_Sa": sa_t.tolist(),

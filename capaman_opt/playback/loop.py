@@ -13,7 +13,9 @@ One tick of MODEL.md section 11, for all three cranks at once:
 
 The loop state is z = (alpha, alpha_dot, I, e_prev, u_prev) (15,); the tick Function
 returns the next state and a record of the tick (state at t_j, acceleration right
-after t_j, command, applied torque, saturation flags). ``run_loop`` plays the whole
+after t_j, command, applied torque, saturation flags), followed by the state and
+acceleration at the start of every RK4 substep (what an accelerometer on the platform
+sees between ticks: RK4's first stage of each substep, so recording it costs nothing). ``run_loop`` plays the whole
 table in chunks of ``CHUNK`` ticks, each one call of a cached ``mapaccum`` Function.
 """
 
@@ -70,6 +72,10 @@ class LoopRecord:
     u_applied : torque applied over [t_j, t_j + T_s) (u, or u_{j-1} with delay).
     saturated : bool, the command was clipped at t_j.
     ticks : number of ticks played (less than asked when the plant left the finite range).
+    fine_alpha, fine_alpha_dot, fine_alpha_ddot : (N k, 3) the plant's state and acceleration at the
+        start of each of the k RK4 substeps of every tick, in time order (t_j + i T_s / k); the first
+        of each tick is the tick's own.
+    substeps : k.
     """
 
     alpha: np.ndarray
@@ -79,6 +85,20 @@ class LoopRecord:
     u_applied: np.ndarray
     saturated: np.ndarray
     ticks: int
+    fine_alpha: np.ndarray
+    fine_alpha_dot: np.ndarray
+    fine_alpha_ddot: np.ndarray
+    substeps: int
+
+    def window(self, a: int, b: int) -> LoopRecord:
+        """The record of ticks a to b - 1."""
+        b = min(b, self.ticks)
+        a = min(a, b)
+        k = self.substeps
+        f = slice(a * k, b * k)
+        return LoopRecord(self.alpha[a:b], self.alpha_dot[a:b], self.alpha_ddot[a:b], self.u[a:b],
+                          self.u_applied[a:b], self.saturated[a:b], b - a, self.fine_alpha[f], self.fine_alpha_dot[f],
+                          self.fine_alpha_ddot[f], k)  # fmt: skip
 
 
 class ServoLoop:
@@ -103,11 +123,13 @@ class ServoLoop:
         a0 = fd.accel(alpha, ad, u_app, *fric)
         x = ca.vertcat(alpha, ad)
         h = T / self.substeps
+        fine = []
         for i in range(self.substeps):
-            k1 = ca.vertcat(ad, a0) if i == 0 else None  # reuse the recorded acceleration as RK4's first stage
-            x = _rk4(fd, x, u_app, h, fric, k1)
+            a_i = a0 if i == 0 else fd.accel(x[0:3], x[3:6], u_app, *fric)
+            fine += [x, a_i]  # the substep's state and acceleration: RK4's first stage, recorded
+            x = _rk4(fd, x, u_app, h, fric, ca.vertcat(x[3:6], a_i))
         z_next = ca.vertcat(x, integ_next, e, u)
-        rec = ca.vertcat(alpha, ad, a0, u, u_app, sat)
+        rec = ca.vertcat(alpha, ad, a0, u, u_app, sat, *fine)
         names = ["z", "alpha_ref", "tau_ff", *_PARAMS]
         self.tick = ca.Function("servo_tick", [z, r, ff, *p], [z_next, rec], names, ["z_next", "record"])
         u0, _, _, e0 = self._command(alpha, r, ff, ca.DM.zeros(3), e_prev, p)
@@ -145,11 +167,10 @@ class ServoLoop:
         return z
 
 
-def _rk4(fd: ForwardDynamics, x: ca.SX, u: ca.SX, h: ca.SX, fric: tuple, k1: ca.SX | None) -> ca.SX:
+def _rk4(fd: ForwardDynamics, x: ca.SX, u: ca.SX, h: ca.SX, fric: tuple, k1: ca.SX) -> ca.SX:
     def f(y: ca.SX) -> ca.SX:
         return ca.vertcat(y[3:6], fd.accel(y[0:3], y[3:6], u, *fric))
 
-    k1 = f(x) if k1 is None else k1
     k2 = f(x + h / 2 * k1)
     k3 = f(x + h / 2 * k2)
     k4 = f(x + h * k3)
@@ -204,9 +225,12 @@ def run_loop(
         done += m
         if progress is not None:
             progress({"phase": "playback", "done": done, "total": n})
-    r = np.vstack(recs) if recs else np.zeros((0, 18))
+    k = loop.substeps
+    r = np.vstack(recs) if recs else np.zeros((0, 18 + 9 * k))
     cols = {name: r[:, 3 * i : 3 * i + 3] for i, name in enumerate(REC)}
+    fine = r[:, 18:].reshape(-1, 9)  # rows (tick, substep) in time order: alpha, alpha_dot, alpha_ddot
     return LoopRecord(
         alpha=cols["alpha"], alpha_dot=cols["alpha_dot"], alpha_ddot=cols["alpha_ddot"], u=cols["u"],
         u_applied=cols["u_applied"], saturated=cols["saturated"] > 0.5, ticks=r.shape[0],
+        fine_alpha=fine[:, 0:3], fine_alpha_dot=fine[:, 3:6], fine_alpha_ddot=fine[:, 6:9], substeps=k,
     )  # fmt: skip

@@ -90,6 +90,11 @@ class PlaybackResult:
     t_record : (N,) record time at the ticks for earthquake tables (NaN on the return ramp).
     table_check : agreement of the table's angles with its own acceleration column.
     warnings : findings that do not fail the playback (e.g. a table whose columns disagree).
+    fine : the played motion at every RK4 substep (the plant's model): the platform acceleration an
+        accelerometer bolted to the platform sees, the held torque stepping at each tick. The "played"
+        acceleration of the quake fidelity and of compensation.
+    tail : the loop's record past the table's end (its last angle and feed-forward held), for the figures.
+    settling : how long it played past the end and by which rule, the error then (playback.json).
     """
 
     status: str
@@ -112,6 +117,9 @@ class PlaybackResult:
     t_record: np.ndarray | None = None
     table_check: dict = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
+    fine: Evaluation | None = None
+    tail: LoopRecord | None = None
+    settling: dict = field(default_factory=dict)
 
     @property
     def ok(self) -> bool:
@@ -154,7 +162,7 @@ class PlaybackResult:
                             "effective_inertia_kgm2": np.diag(self.linear.M0).tolist()},
             "limits": limits_report(self.checks),
             "within_limits": all(c.ok for c in self.checks),
-            "table_check": self.table_check, "stats": self.stats, "problem": problem,
+            "table_check": self.table_check, "settling": self.settling, "stats": self.stats, "problem": problem,
         }  # fmt: skip
         if self.quake is not None:
             out["quake"] = self.quake
@@ -178,8 +186,9 @@ class PlaybackResult:
         out.append(f"  checked: {checked_summary(self.checks)}")
         for ax, f in (self.quake or {}).get("axes", {}).items():
             sr = f["spectrum_ratio"]
-            out.append(f"  {ax}: PGA ratio {f['pga_ratio']:.4f}, correlation {f['correlation']:.5f}, Sa ratio "
-                       f"{sr['ratio_mean']:.4f} ({sr['ratio_min']:.4f} .. {sr['ratio_max']:.4f})")  # fmt: skip
+            out.append(f"  {ax} (every substep): PGA ratio {f['pga_ratio']:.4f}, correlation {f['correlation']:.5f}, "
+                       f"Sa ratio {sr['ratio_mean']:.4f} ({sr['ratio_min']:.4f} .. {sr['ratio_max']:.4f}), "
+                       f"{100 * f['sa_within_10pct']:.0f} % of ordinates within 10 %")  # fmt: skip
         return out
 
 
@@ -270,25 +279,33 @@ def play(
     t_built = time.perf_counter()
     loop = servo_loop(s.fd, s.substeps)
     z0 = loop.initial_state(ref.alpha[0], ref.alpha_dot[0], ref.alpha[0], s.ff[0], s.prm)
-    rec = run_loop(loop, z0, ref.alpha, s.ff, s.prm, progress)
+    n_tab, n_settle = len(t), settle_ticks(s.linear.spectral_radius)
+    # Past the table's end the drives hold its last angle and feed-forward while the error settles.
+    r_all = np.vstack([ref.alpha, np.repeat(ref.alpha[-1:], n_settle, axis=0)])
+    ff_all = np.vstack([s.ff, np.repeat(s.ff[-1:], n_settle, axis=0)])
+    rec_all = run_loop(loop, z0, r_all, ff_all, s.prm, progress)
     t_loop = time.perf_counter()
-    n = _valid_prefix(s.plant, rec)
+    n_all = _valid_prefix(s.plant, rec_all)
+    n = min(n_all, n_tab)
     findings: list[str] = []
     if n < len(t):
         findings.append(
             f"the played motion diverged: the plant left the reachable set at t = {t[n]:.6g} s "
             f"(tick {n + 1} of {len(t)}); the figures cover the {n} ticks before"
         )
-        rec = _truncate(rec, n)
+    rec = rec_all.window(0, n)
     if n < 2:
         raise InfeasibleError(findings[0])
     tt, ref_n = t[:n], _truncate_traj(ref, n)
     played = s.plant.evaluate(Trajectory(tt, rec.alpha, rec.alpha_dot, rec.alpha_ddot))
+    fine = played if s.substeps == 1 else s.plant.evaluate(fine_trajectory(tt, rec))
     error = ref_n.alpha - rec.alpha
     pose_err = played.pose - model.direct(ref_n.alpha)["pose"]
     checks = _played_checks(played, rec, limits, s.limit)
     metrics = metrics_of(tt, error, pose_err, rec, st.servo_period_s, s.limit)
     status = _verdict(checks, metrics, st, findings)
+    tail = rec_all.window(n_tab, n_all) if n == n_tab else rec_all.window(0, 0)
+    settle = _settling(t[-1], st.servo_period_s, n_settle, s.linear.spectral_radius, ref.alpha[-1], error, tail)
     stats = {
         "ticks": int(len(t)), "ticks_played": int(n), "substeps": int(s.substeps), "build_s": t_built - t_start,
         "loop_s": t_loop - t_built, "total_s": time.perf_counter() - t_start,
@@ -296,10 +313,49 @@ def play(
     return PlaybackResult(
         status=status, message=findings, t=tt, reference=ref_n, tau_ff=tau_table[:n], record=rec, played=played,
         error=error, pose_error=pose_err, gains=s.gains, linear=s.linear, checks=checks, metrics=metrics,
-        quake=quake_fidelity(table, tt, played, st) if table.is_quake else None, stats=stats, torque_limit=s.limit,
-        settings=st, t_record=_record_time(table, tt) if table.is_quake else None, table_check=tcheck,
-        warnings=warnings,
+        quake=quake_fidelity(table, fine.t, fine, st, st.servo_period_s / s.substeps) if table.is_quake else None,
+        stats=stats, torque_limit=s.limit, settings=st, t_record=_record_time(table, tt) if table.is_quake else None,
+        table_check=tcheck, warnings=warnings, fine=fine, tail=tail, settling=settle,
     )  # fmt: skip
+
+
+#: The error is said to have settled when the linearised loop's slowest mode has fallen to 1 %.
+SETTLE_FACTOR = 0.01
+_MAX_SETTLE_TICKS = 20000
+
+
+def settle_ticks(spectral_radius: float) -> int:
+    """Ticks played past the table's end: the least n with rho^n <= SETTLE_FACTOR (rho the spectral radius of
+    the linearised loop at the first pose), at most 20 000."""
+    if not 0 < spectral_radius < 1:
+        return 0
+    return int(min(_MAX_SETTLE_TICKS, math.ceil(math.log(SETTLE_FACTOR) / math.log(spectral_radius))))
+
+
+def fine_trajectory(t: np.ndarray, rec: LoopRecord) -> Trajectory:
+    """The played crank motion at every RK4 substep (t_j + i T_s / k), from the loop's record."""
+    k = rec.substeps
+    h = (t[1] - t[0]) / k if t.size > 1 else 0.0
+    tf = (t[:, None] + h * np.arange(k)[None, :]).ravel()
+    return Trajectory(tf, rec.fine_alpha, rec.fine_alpha_dot, rec.fine_alpha_ddot)
+
+
+def _settling(
+    t_end: float, period: float, n: int, rho: float, alpha_end: np.ndarray, error: np.ndarray, tail: LoopRecord
+) -> dict:
+    """playback.json ``settling``: how long the drives played past the table's end, by which rule, and the
+    error at the table's end and at the end of the settling time."""
+    out = {
+        "rule": f"the table's last angle and feed-forward held for the ticks the linearised loop's slowest mode "
+                f"takes to fall to {100 * SETTLE_FACTOR:g} % (spectral radius {rho:.6g})",
+        "time_s": n * period, "ticks": int(n), "table_end_s": float(t_end),
+        "error_at_table_end_deg": float(np.degrees(np.max(np.abs(error[-1])))),
+    }  # fmt: skip
+    if tail.ticks:
+        e = np.degrees(np.abs(alpha_end[None, :] - tail.alpha))
+        out |= {"ticks_played": int(tail.ticks), "peak_error_after_end_deg": float(np.max(e)),
+                "error_at_settling_end_deg": float(np.max(e[-1]))}  # fmt: skip
+    return out
 
 
 @dataclass(frozen=True)
@@ -410,11 +466,6 @@ def _valid_prefix(plant: Model, rec: LoopRecord) -> int:
     return int(bad[0]) if bad.size else rec.ticks
 
 
-def _truncate(rec: LoopRecord, n: int) -> LoopRecord:
-    return LoopRecord(rec.alpha[:n], rec.alpha_dot[:n], rec.alpha_ddot[:n], rec.u[:n], rec.u_applied[:n],
-                      rec.saturated[:n], n)  # fmt: skip
-
-
 def _truncate_traj(tr: Trajectory, n: int) -> Trajectory:
     return Trajectory(tr.t[:n], tr.alpha[:n], tr.alpha_dot[:n], tr.alpha_ddot[:n])
 
@@ -495,11 +546,12 @@ def _record_time(table: CrankTable, t: np.ndarray) -> np.ndarray:
     return out
 
 
-def quake_fidelity(table: CrankTable, t: np.ndarray, played: Evaluation, st: PlaybackSettings) -> dict:
+def quake_fidelity(table: CrankTable, t: np.ndarray, played: Evaluation, st: PlaybackSettings, dt: float) -> dict:
     """The played platform acceleration against the table's own (its target), as ``quake fit`` reports it.
 
-    The target is the table's ``xddot_mps2``, ``yddot_mps2``, ``zddot_mps2`` (linear between
-    rows) over the ticks that have a record time; the axes compared are those whose
+    ``t`` and ``played`` are the played motion's samples, every ``dt`` s (the substeps:
+    ``PlaybackResult.fine``). The target is the table's ``xddot_mps2``, ``yddot_mps2``,
+    ``zddot_mps2`` (linear between rows) over the samples that have a record time; the axes compared are those whose
     target PGA is at least 10 % of the largest. Periods: ``periods_s`` in record time
     (default: those of ``quake fit``), scaled by the table's time scale
     (d t_s / d t_record_s).
@@ -513,7 +565,8 @@ def quake_fidelity(table: CrankTable, t: np.ndarray, played: Evaluation, st: Pla
     time_scale = float((table.t[ok][-1] - table.t[ok][0]) / (trc[ok][-1] - trc[ok][0]))
     lo, hi = st.periods_s if st.periods_s is not None else QUAKE_PERIODS_S
     periods = np.geomspace(lo, hi, 30) * time_scale
-    out: dict = {"time_scale": time_scale, "samples": int(np.sum(on)), "dt_s": st.servo_period_s, "axes": {}}
+    out: dict = {"time_scale": time_scale, "samples": int(np.sum(on)), "dt_s": float(dt),
+                 "played": "the plant's platform acceleration at every RK4 substep", "axes": {}}  # fmt: skip
     targets = {}
     for j, ax in enumerate(QUAKE_AXES):
         col = table.columns.get(f"{ax}ddot_mps2")
@@ -528,7 +581,7 @@ def quake_fidelity(table: CrankTable, t: np.ndarray, played: Evaluation, st: Pla
     for ax, (j, target) in targets.items():
         if top == 0 or pga[ax] < _AXIS_SHARE * top:
             continue
-        f = spectra.fidelity(target, played.pose_ddot[on, j], st.servo_period_s, periods=periods)
+        f = spectra.fidelity(target, played.pose_ddot[on, j], dt, periods=periods)
         played_pga = float(np.max(np.abs(played.pose_ddot[on, j])))
         out["axes"][ax] = f | {"pga_target_mps2": pga[ax], "pga_played_mps2": played_pga}
     return out
