@@ -1,6 +1,7 @@
 """The one crank-table CSV reader: every table the package writes, and any CSV with the crank columns.
 
-``read_crank_table(path)`` -> ``CrankTable`` (SI). ``t_s`` and ``alpha{k}_deg`` are required,
+``read_crank_table(path)`` -> ``CrankTable`` (SI); ``write_crank_table(path, ev, t_record)`` the one
+writer of the tables the package makes. ``t_s`` and ``alpha{k}_deg`` are required,
 the torque columns (all three or none) and any other numeric column are kept when present,
 an empty field is "no value" (NaN). Errors are ``InputError`` carrying the file and line as
 data (its ``file`` and ``line`` fields), the column in the message.
@@ -18,6 +19,7 @@ import numpy as np
 from capaman_opt.errors import InputError
 
 if TYPE_CHECKING:
+    from capaman_opt.model.model import Evaluation
     from capaman_opt.playback.run import CrankTable
 
 CRANK_COLUMNS = ("t_s", "alpha1_deg", "alpha2_deg", "alpha3_deg")
@@ -37,9 +39,6 @@ def read_crank_table(path: str | Path) -> CrankTable:
     -------
     CrankTable in SI (angles ``alpha{k}_deg * DEG``). Errors name the file and line as data.
     """
-    # playback.run loads the model: imported here so that reading a problem file stays light
-    from capaman_opt.playback.run import CrankTable
-
     p = Path(path)
     f = str(p)
     try:
@@ -70,10 +69,46 @@ def read_crank_table(path: str | Path) -> CrankTable:
     bad = np.flatnonzero(np.diff(t) <= 0)
     if bad.size:
         raise InputError(f"t_s must increase ({t[bad[0] + 1]} after {t[bad[0]]})", file=f, line=rows[bad[0] + 2][0])
+    return table_of_columns(col, f)
+
+
+def table_of_columns(col: dict[str, np.ndarray], source: str) -> CrankTable:
+    """The CrankTable of named columns in export units, as the reader makes it of a file's columns (so a table
+    built here plays exactly as the same table written and read back)."""
+    from capaman_opt.playback.run import CrankTable
+
+    tau_present = all(c in col for c in TAU_COLUMNS)
+    required = set(CRANK_COLUMNS) | (set(TAU_COLUMNS) if tau_present else set())
     alpha = np.column_stack([col[c] for c in CRANK_COLUMNS[1:]]) * DEG
     tau = np.column_stack([col[c] for c in TAU_COLUMNS]) if tau_present else None
-    extra = {h: v for h, v in col.items() if h not in required}
-    return CrankTable(t=t, alpha=alpha, tau=tau, columns=extra, source=f)
+    extra = {h: np.asarray(v, float) for h, v in col.items() if h not in required}
+    return CrankTable(t=np.asarray(col["t_s"], float), alpha=alpha, tau=tau, columns=extra, source=source)
+
+
+def crank_table_columns(ev: Evaluation, t_record: np.ndarray | None = None,
+                        platform: dict[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
+    """The columns of a crank table: the simulate columns of ``ev`` (``export.trajectory_columns``), the
+    platform columns replaced by ``platform`` where given (a compensated table keeps its target's), then
+    ``t_record_s`` for an earthquake table (NaN: no record time, written blank)."""
+    from capaman_opt.io.export import trajectory_columns
+
+    cols = trajectory_columns(ev)
+    for name, v in (platform or {}).items():
+        if name not in cols:
+            raise KeyError(f"{name} is not a crank-table column")
+        cols[name] = v
+    if t_record is not None:
+        cols["t_record_s"] = t_record
+    return cols
+
+
+def write_crank_table(path: Path, ev: Evaluation, t_record: np.ndarray | None = None,
+                      platform: dict[str, np.ndarray] | None = None) -> None:
+    """Write a crank table (the one writer: optimise, quake, playback's compensation); see
+    ``crank_table_columns`` for the columns. Atomic; NaN only as a blank ``t_record_s``."""
+    from capaman_opt.io.export import write_csv
+
+    write_csv(path, crank_table_columns(ev, t_record, platform), blank_nan=("t_record_s",))
 
 
 def numbers_of(f: str | Path, body: list[tuple[int, list[str]]], header: list[str], required: set[str]) -> np.ndarray:

@@ -80,17 +80,79 @@ def closed_loop(
     m0, k0, c0 = plant_matrices(fd, np.asarray(alpha0, float))
     if damping is not None:
         c0 = c0 + np.diag(damping)
+    a, _ = loop_matrices(m0, k0, c0, gains, period, delay)
+    rho = float(np.max(np.abs(np.linalg.eigvals(a))))
+    return LinearLoop(a, rho, m0, k0, c0)
+
+
+def loop_matrices(
+    m0: np.ndarray, k0: np.ndarray, c0: np.ndarray, gains: Gains, period: float, delay: bool
+) -> tuple[np.ndarray, np.ndarray]:
+    """The one-period map of the linear loop with its inputs: x_{j+1} = A x_j + B w_j.
+
+    x = (d, d', I, e_prev, u_prev) (15,), w_j = (r_j, u_ff,j) (6,): the reference deviation and a
+    torque added to the PID's output at tick j (the feed-forward; saturation left out).
+
+    Returns
+    -------
+    (A (15, 15), B (15, 6)).
+    """
     minv = np.linalg.inv(m0)
     ac = np.block([[np.zeros((3, 3)), np.eye(3)], [-minv @ k0, -minv @ c0]])
     bc = np.vstack([np.zeros((3, 3)), minv])
     big = expm(np.block([[ac, bc], [np.zeros((3, 9))]]) * period)
     ad, bd = big[:6, :6], big[:6, 6:]
-    eye = np.eye(15)
-    sel = {name: eye[3 * i : 3 * i + 3] for i, name in enumerate(("d", "v", "I", "ep", "up"))}
-    e = -sel["d"]
+    eye = np.eye(21)  # columns: the state (15), then the inputs r, u_ff
+    sel = {name: eye[3 * i : 3 * i + 3] for i, name in enumerate(("d", "v", "I", "ep", "up", "r", "ff"))}
+    e = sel["r"] - sel["d"]
     i_next = sel["I"] + period * e
-    u = np.diag(gains.kp) @ e + np.diag(gains.ki) @ i_next + np.diag(gains.kd) @ (e - sel["ep"]) / period
+    u = sel["ff"] + np.diag(gains.kp) @ e + np.diag(gains.ki) @ i_next + np.diag(gains.kd) @ (e - sel["ep"]) / period
     u_app = sel["up"] if delay else u
-    a = np.vstack([ad @ np.vstack([sel["d"], sel["v"]]) + bd @ u_app, i_next, e, u])
-    rho = float(np.max(np.abs(np.linalg.eigvals(a))))
-    return LinearLoop(a, rho, m0, k0, c0)
+    m = np.vstack([ad @ np.vstack([sel["d"], sel["v"]]) + bd @ u_app, i_next, e, u])
+    return m[:, :15], m[:, 15:]
+
+
+def reference_response(
+    fd: ForwardDynamics,
+    alpha0: np.ndarray,
+    gains: Gains,
+    period: float,
+    freqs_hz: np.ndarray,
+    ff_matrices: tuple[np.ndarray, np.ndarray, np.ndarray] | None,
+    delay: bool = False,
+    damping: np.ndarray | None = None,
+) -> np.ndarray:
+    """Frequency response of the linearised loop from the reference angles to the played angles at the ticks.
+
+    A reference deviation r (rad) at frequency f moves the drives' feed-forward too (the table's
+    torque is the model's inverse dynamics of its angles): u_ff = (K_n + i w C_n - w^2 M_n) r,
+    with ``ff_matrices`` = (M_n, K_n, C_n) of the model that computed the table (None: no
+    feed-forward). The played angle at tick j is the state at t_j.
+
+    Parameters
+    ----------
+    fd : the plant's forward dynamics.
+    alpha0 : (3,) pose (rad) linearised at.
+    gains, period, delay : the drives.
+    freqs_hz : (F,) frequencies (Hz), below the ticks' Nyquist frequency.
+    ff_matrices : (M_n, K_n, C_n) of the feed-forward's model, or None.
+    damping : (3,) extra diagonal damping of the plant (the friction's slope).
+
+    Returns
+    -------
+    (F, 3, 3) complex: played angle over reference angle.
+    """
+    m0, k0, c0 = plant_matrices(fd, np.asarray(alpha0, float))
+    if damping is not None:
+        c0 = c0 + np.diag(damping)
+    a, b = loop_matrices(m0, k0, c0, gains, period, delay)
+    w = 2.0 * np.pi * np.asarray(freqs_hz, float)
+    z = np.exp(1j * w * period)
+    # X = (z I - A)^-1 B W, played angle d = X[:3]
+    x = np.linalg.solve(z[:, None, None] * np.eye(15)[None] - a[None], np.broadcast_to(b, (w.size, 15, 6)))
+    g_r, g_ff = x[:, :3, :3], x[:, :3, 3:]
+    if ff_matrices is None:
+        return g_r
+    mn, kn, cn = ff_matrices
+    ff = kn[None] + 1j * w[:, None, None] * cn[None] - (w**2)[:, None, None] * mn[None]
+    return g_r + g_ff @ ff

@@ -370,11 +370,17 @@ class _Setup:
     prm: LoopParams
 
 
-def _setup(model: Model, st: PlaybackSettings, ref: Trajectory, tau_table: np.ndarray, limits: Limits | None) -> _Setup:
-    """The plant, its gains and loop parameters; refuses a loop that is unstable at the servo period."""
+def plant_of(model: Model, st: PlaybackSettings) -> tuple[Model, ForwardDynamics]:
+    """The plant (the model with the settings' mass and payload errors) and its forward dynamics (with the
+    drives' reflected rotor inertia)."""
     robot, payload = plant_parameters(model.robot, model.payload, st)
     plant = model if robot is model.robot and payload is model.payload else Model(robot, payload, model.load)
-    fd = forward_dynamics(plant, st.drive.reflected_inertia)
+    return plant, forward_dynamics(plant, st.drive.reflected_inertia)
+
+
+def _setup(model: Model, st: PlaybackSettings, ref: Trajectory, tau_table: np.ndarray, limits: Limits | None) -> _Setup:
+    """The plant, its gains and loop parameters; refuses a loop that is unstable at the servo period."""
+    plant, fd = plant_of(model, st)
     inertia = np.diag(np.array(fd.mass(ref.alpha[0])))
     gains = st.gains(inertia)
     fr = st.friction
