@@ -31,7 +31,7 @@ from capaman_opt import timing
 from capaman_opt.commands.progress import ProgressLine
 from capaman_opt.errors import InfeasibleError, SolverError
 from capaman_opt.io import excitation_problem, export, problem_file
-from capaman_opt.io.crank_table import write_crank_table
+from capaman_opt.io.crank_table import crank_table_columns, write_crank_table
 from capaman_opt.io.result_dir import result_dir
 from capaman_opt.io.timing_problem import from_problem
 
@@ -93,7 +93,7 @@ def run(args: argparse.Namespace) -> int:
         with result_dir(d) as staged:  # the table, its record and the figures: one result
             for fname, draw in figures(res, tp.limits, label).items():
                 export.save_figure(staged / fname, draw, DPI)
-            write_crank_table(staged / "crank_table.csv", ev)
+            write_crank_table(staged / "crank_table.csv", crank_table_columns(ev))
             export.write_json(staged / "crank_table.json", rec)
     if res.optimal:
         print("\n".join(res.lines(name)))
@@ -123,7 +123,7 @@ def run_excitation(args: argparse.Namespace, problem: problem_file.Problem) -> i
     d = out_dir(args.out, name)
     rec = res.to_dict(spec, rate, problem.to_dict()) | {"versions": export.versions()}
     with result_dir(d) as staged:  # the table and its record: one result
-        write_crank_table(staged / "crank_table.csv", res.evaluation)
+        write_crank_table(staged / "crank_table.csv", crank_table_columns(res.evaluation))
         export.write_json(staged / "crank_table.json", rec)
     print(f"{name}: excitation: condition number {res.condition_number:.4g} (columns scaled); duration "
           f"{res.evaluation.traj.duration:.6g} s; {spec.starts} starts in {res.stats['solve_s']:.3g} s")

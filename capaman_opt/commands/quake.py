@@ -101,9 +101,9 @@ def _check_text(info: dict) -> tuple[str, str, bool]:
 
 def _write_table(path: Path, ev: Any, t_record: Any) -> None:
     """The crank table: the simulate columns of ``ev`` and the record time of each row (blank on the ramp)."""
-    from capaman_opt.io.crank_table import write_crank_table
+    from capaman_opt.io.crank_table import crank_table_columns, write_crank_table
 
-    write_crank_table(path, ev, t_record)
+    write_crank_table(path, crank_table_columns(ev, t_record))
 
 
 def _write_report(path: Path, report: dict) -> None:

@@ -1,7 +1,7 @@
 """The one crank-table CSV reader: every table the package writes, and any CSV with the crank columns.
 
-``read_crank_table(path)`` -> ``CrankTable`` (SI); ``write_crank_table(path, ev, t_record)`` the one
-writer of the tables the package makes. ``t_s`` and ``alpha{k}_deg`` are required,
+``read_crank_table(path)`` -> ``CrankTable`` (SI); ``write_crank_table(path, crank_table_columns(ev))``
+the one writer of the tables the package makes. ``t_s`` and ``alpha{k}_deg`` are required,
 the torque columns (all three or none) and any other numeric column are kept when present,
 an empty field is "no value" (NaN). Errors are ``InputError`` carrying the file and line as
 data (its ``file`` and ``line`` fields), the column in the message.
@@ -102,15 +102,6 @@ def crank_table_columns(ev: Evaluation, t_record: np.ndarray | None = None,
     return cols
 
 
-def write_crank_table(path: Path, ev: Evaluation, t_record: np.ndarray | None = None,
-                      platform: dict[str, np.ndarray] | None = None) -> None:
-    """Write a crank table (the one writer: optimise, quake, playback's compensation); see
-    ``crank_table_columns`` for the columns. Atomic; NaN only as a blank ``t_record_s``."""
-    from capaman_opt.io.export import write_csv
-
-    write_csv(path, crank_table_columns(ev, t_record, platform), blank_nan=("t_record_s",))
-
-
 def numbers_of(f: str | Path, body: list[tuple[int, list[str]]], header: list[str], required: set[str]) -> np.ndarray:
     """(rows, columns) floats of CSV rows ``(line, fields)``, NaN for an empty field of a column not in
     ``required``; errors carry the file ``f`` and the line, the column in the message."""
@@ -141,3 +132,11 @@ def _field(f: str, line: int, name: str, v: str, required: bool) -> float:
         return float(v)
     except ValueError:
         raise InputError(f"expected numbers in column {name}, got {v!r}", file=f, line=line) from None
+
+
+def write_crank_table(path: Path, columns: dict[str, np.ndarray]) -> None:
+    """Write a crank table (the one writer: optimise, quake, playback's compensation) of the columns
+    ``crank_table_columns`` makes. Atomic; NaN only as a blank ``t_record_s``."""
+    from capaman_opt.io.export import write_csv
+
+    write_csv(path, columns, blank_nan=("t_record_s",))

@@ -214,6 +214,36 @@ def played_columns(res: PlaybackResult) -> dict[str, np.ndarray]:
     return cols
 
 
+def substep_columns(res: PlaybackResult) -> dict[str, np.ndarray]:
+    """``played_substeps.csv``: the played motion at every RK4 substep (the accelerometer's view): time, crank
+    angles, rates and accelerations, the platform's linear and angular accelerations, and ``t_record_s`` for
+    earthquake tables."""
+    ev = res.fine if res.fine is not None else res.played
+    deg = np.degrees
+    tr = ev.traj
+    cols: dict[str, np.ndarray] = {"t_s": ev.t}
+    for name, arr, f in (("alpha", tr.alpha, "deg"), ("alphadot", tr.alpha_dot, "degps"),
+                         ("alphaddot", tr.alpha_ddot, "degps2")):  # fmt: skip
+        for k in range(3):
+            cols[f"{name}{k + 1}_{f}"] = deg(arr[:, k])
+    for i, n in enumerate(("xddot_mps2", "yddot_mps2", "zddot_mps2")):
+        cols[n] = ev.pose_ddot[:, i]
+    for i, n in enumerate(("thetaddot_degps2", "phiddot_degps2", "psiddot_degps2")):
+        cols[n] = deg(ev.pose_ddot[:, 3 + i])
+    if res.t_record is not None:
+        cols["t_record_s"] = _record_time_of(res.t, res.t_record, ev.t)
+    return cols
+
+
+def _record_time_of(t: np.ndarray, t_record: np.ndarray, tf: np.ndarray) -> np.ndarray:
+    """The record time at the substeps ``tf``, from its values at the ticks (NaN where a tick has none)."""
+    ok = np.isfinite(t_record)
+    out = np.interp(tf, t[ok], t_record[ok]) if ok.any() else np.full(tf.shape, np.nan)
+    if ok.any():
+        out[(tf < t[ok][0] - 1e-12) | (tf > t[ok][-1] + 1e-12)] = np.nan
+    return out
+
+
 def table_from_motion(motion: MotionLaw, model: Model, rate_hz: float, source: str = "[motion]") -> CrankTable:
     """The crank table a motion law gives at ``rate_hz`` (what ``simulate`` exports): angles and model torques.
 

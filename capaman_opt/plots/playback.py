@@ -4,6 +4,8 @@
 torques with the limit lines and the saturated spans shaded (and, for an earthquake
 table, the platform acceleration against its target). ``feedforward_figure(a, b)``:
 the same table played with and without feed-forward, errors and torques side by side.
+``compensation_figure(comp)``: target against played platform acceleration before and after
+compensation, and the fidelity per iteration.
 Each crank has its own colour and line style, so coincident cranks stay visible.
 """
 
@@ -17,7 +19,8 @@ import numpy as np  # noqa: E402
 from matplotlib.axes import Axes  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from capaman_opt.playback.run import PlaybackResult  # noqa: E402
+from capaman_opt.playback.compensate import Compensation  # noqa: E402
+from capaman_opt.playback.run import CrankTable, PlaybackResult  # noqa: E402
 
 COLORS = ("tab:blue", "tab:orange", "tab:green")
 STYLES = ("-", "--", ":")
@@ -114,3 +117,62 @@ def feedforward_figure(with_ff: PlaybackResult, without_ff: PlaybackResult, titl
     if title:
         fig.suptitle(title, fontsize=11)
     return fig
+
+
+def compensation_figure(comp: Compensation, title: str = "") -> Figure:
+    """Target against played platform acceleration (every substep) before and after compensation, and the
+    iteration figures.
+
+    Parameters
+    ----------
+    comp : a compensation (its first and last plays; with a measured run, only the last).
+    title : figure title.
+    """
+    last = comp.last
+    axes = list((last.quake or {}).get("axes", {}))
+    fig, axs = plt.subplots(len(axes) + 1, 1, figsize=(10, 2.8 * (len(axes) + 1) + 0.6), constrained_layout=True)
+    axs = np.atleast_1d(axs)
+    target = _target(comp.table, last.fine.t)
+    for j, axis in enumerate(axes):
+        i = "xyz".index(axis)
+        ax = axs[j]
+        ax.plot(last.fine.t, target[i], color="0.55", lw=2.0, label=f"{axis}_ddot target")
+        for res, word, color in ((comp.first, "uncompensated", "tab:red"), (last, "compensated", "tab:blue")):
+            if res is None:
+                continue
+            f = res.quake["axes"][axis]
+            ax.plot(res.fine.t, res.fine.pose_ddot[:, i], color=color, lw=0.7,
+                    label=f"{word}: PGA ratio {f['pga_ratio']:.3f}, corr. {f['correlation']:.3f}, "
+                          f"{100 * f['sa_within_10pct']:.0f} % of Sa within 10 %")  # fmt: skip
+        _zoom(ax, last.fine.t, target[i])
+        _decorate(ax, f"({'abcd'[j]}) platform {axis} acceleration at every substep, around its peak",
+                  "acceleration (m/s^2)")  # fmt: skip
+        ax.set_xlabel("t (s)")
+    ax = axs[-1]
+    its = [e for e in comp.iterations if "pga_ratio" in e]
+    x = [e["iteration"] for e in its]
+    for key, style in (("pga_ratio", "o-"), ("correlation", "s--"), ("sa_within_10pct", "^:"),
+                       ("rms_error_rel", "d-.")):  # fmt: skip
+        ax.plot(x, [e[key] for e in its], style, label=key)
+    ax.axhspan(0.95, 1.05, color="g", alpha=0.12, lw=0, label="PGA ratio within 5 %")
+    ax.set_xticks(x)
+    ax.set_xlabel("iteration (0: the table as given" + (", measured)" if comp.first is None else ")"))
+    _decorate(ax, f"({'abcd'[len(axes)]}) fidelity per iteration (worst axis)", "figure")
+    if title:
+        fig.suptitle(title, fontsize=11)
+    return fig
+
+
+def _target(table: CrankTable, t: np.ndarray) -> list[np.ndarray]:
+    out = []
+    for a in "xyz":
+        col = table.columns.get(f"{a}ddot_mps2")
+        fin = np.isfinite(col) if col is not None else None
+        out.append(np.interp(t, table.t[fin], col[fin]) if col is not None else np.zeros_like(t))
+    return out
+
+
+def _zoom(ax: Axes, t: np.ndarray, target: np.ndarray, half_s: float = 1.5) -> None:
+    """Show the 3 s around the target's peak (the whole record is too dense to read)."""
+    tp = float(t[int(np.argmax(np.abs(target)))])
+    ax.set_xlim(max(t[0], tp - half_s), min(t[-1], tp + half_s))
