@@ -3,7 +3,7 @@
 ``startup`` (``capaman-opt --help``), ``model`` (DK + inverse dynamics throughput against a
 NumPy twin), ``timing`` (timing solves against TOPP-RA), ``quake`` (record checks and fits
 end to end), ``survey`` (records per minute with 1 and 2 Dask workers), ``identify`` (a 10 s
-log at 1 kHz identified).
+log at 1 kHz identified), ``compensate`` (a 40 s earthquake table compensated, per iteration).
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from __future__ import annotations
 import importlib
 from collections.abc import Callable
 
-SECTIONS = ("startup", "model", "timing", "quake", "survey", "identify")
+SECTIONS = ("startup", "model", "timing", "quake", "survey", "identify", "compensate")
 
 
 def run(

@@ -43,7 +43,7 @@ from capaman_opt.model.model import Evaluation, Model
 from capaman_opt.motion import Table
 from capaman_opt.nlp import Progress
 from capaman_opt.playback.drives import Gains, PlaybackSettings
-from capaman_opt.playback.linear import plant_matrices, reference_response
+from capaman_opt.playback.linear import plant_matrices, reference_response, spline_derivatives
 from capaman_opt.playback.run import CrankTable, PlaybackResult, plant_of, play, quake_fidelity
 
 MU = 0.2  # floor of the inverse's singular values: its gain stays below 1 / (2 MU) = 2.5
@@ -53,6 +53,7 @@ PLATFORM_COLUMNS = (
     "x_m", "y_m", "z_m", "theta_deg", "phi_deg", "psi_deg", "xdot_mps", "ydot_mps", "zdot_mps", "thetadot_degps",
     "phidot_degps", "psidot_degps", "xddot_mps2", "yddot_mps2", "zddot_mps2",
 )  # fmt: skip
+Q_PASS, Q_STOP = 0.5, 0.7  # the corrections' low-pass, as shares of the ticks' Nyquist frequency
 POSES = 8  # linearisation poses the inverse is scheduled over
 _PAD = 0.5  # zero padding of the FFT, as a share of the record: the non-causal inverse wraps into it
 
@@ -136,6 +137,16 @@ def target_angles(table: CrankTable, model: Model) -> np.ndarray:
     return model.inverse_orientation_height(zpp, branch=table.alpha)
 
 
+def q_filter(freqs_hz: np.ndarray, period: float) -> np.ndarray:
+    """The iteration's low-pass (the "Q filter" of learning control): 1 up to Q_PASS of the ticks' Nyquist
+    frequency, a half cosine down to 0 at Q_STOP of it. Above, the played angles at the ticks barely see a
+    correction that the accelerations between ticks see in full (the torque's staircase): correcting there
+    traded a smaller angle error for larger acceleration spikes."""
+    nyq = 0.5 / period
+    x = np.clip((np.asarray(freqs_hz, float) / nyq - Q_PASS) / (Q_STOP - Q_PASS), 0.0, 1.0)
+    return 0.5 * (1.0 + np.cos(np.pi * x))
+
+
 class LoopInverse:
     """G^+ of the loop scheduled along the target's poses, for one tick count (the FFT length), built once.
 
@@ -170,12 +181,16 @@ class LoopInverse:
         q = np.quantile(self.s, np.linspace(0.0, 1.0, POSES))
         self.poses = target[[int(np.argmin(np.abs(self.s - v))) for v in q]]
         self.knots = self.poses.mean(axis=1)
+        # The correction reaches the rows through a cubic spline of its values at the ticks (``correct``),
+        # so the feed-forward sees that spline's derivatives.
+        deriv = spline_derivatives(freqs, st.servo_period_s)
+        q = q_filter(freqs, st.servo_period_s)
         self.g_plus = []
         for a0 in self.poses:
             ff = plant_matrices(fd_ff, a0) if fd_ff is not None else None
-            g = reference_response(fd, a0, gains, st.servo_period_s, freqs, ff, st.delay, slope)
+            g = reference_response(fd, a0, gains, st.servo_period_s, freqs, ff, st.delay, slope, deriv)
             gh = np.conj(np.swapaxes(g, 1, 2))
-            self.g_plus.append(np.linalg.solve(gh @ g + MU**2 * np.eye(3)[None], gh))
+            self.g_plus.append(q[:, None, None] * np.linalg.solve(gh @ g + MU**2 * np.eye(3)[None], gh))
 
     def weights(self) -> np.ndarray:
         """(POSES, N) blend of the poses' corrections at each tick (linear in the mean crank angle)."""

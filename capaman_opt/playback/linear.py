@@ -121,13 +121,16 @@ def reference_response(
     ff_matrices: tuple[np.ndarray, np.ndarray, np.ndarray] | None,
     delay: bool = False,
     damping: np.ndarray | None = None,
+    derivatives: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
     """Frequency response of the linearised loop from the reference angles to the played angles at the ticks.
 
     A reference deviation r (rad) at frequency f moves the drives' feed-forward too (the table's
-    torque is the model's inverse dynamics of its angles): u_ff = (K_n + i w C_n - w^2 M_n) r,
+    torque is the model's inverse dynamics of its angles): u_ff = (K_n + D1 C_n + D2 M_n) r,
     with ``ff_matrices`` = (M_n, K_n, C_n) of the model that computed the table (None: no
-    feed-forward). The played angle at tick j is the state at t_j.
+    feed-forward) and D1, D2 what the table's interpolation makes of the first and second
+    derivative at the ticks (``derivatives``; default the exact i w and -w^2). The played angle
+    at tick j is the state at t_j.
 
     Parameters
     ----------
@@ -154,5 +157,16 @@ def reference_response(
     if ff_matrices is None:
         return g_r
     mn, kn, cn = ff_matrices
-    ff = kn[None] + 1j * w[:, None, None] * cn[None] - (w**2)[:, None, None] * mn[None]
+    d1, d2 = derivatives if derivatives is not None else (1j * w, -(w**2))
+    ff = kn[None] + d1[:, None, None] * cn[None] + d2[:, None, None] * mn[None]
     return g_r + g_ff @ ff
+
+
+def spline_derivatives(freqs_hz: np.ndarray, period: float) -> tuple[np.ndarray, np.ndarray]:
+    """(D1, D2): the first and second derivative at the knots of the C2 cubic spline through samples of
+    e^(i w t) every ``period`` s, over the sample (interior knots, from the spline's tridiagonal systems:
+    s_(j-1) + 4 s_j + s_(j+1) = 3 (y_(j+1) - y_(j-1)) / T, M_(j-1) + 4 M_j + M_(j+1) = 6 (y_(j+1) - 2 y_j +
+    y_(j-1)) / T^2). Near the Nyquist frequency they differ from i w and -w^2 by tens of per cent."""
+    th = 2.0 * np.pi * np.asarray(freqs_hz, float) * period
+    den = 4.0 + 2.0 * np.cos(th)
+    return 6j * np.sin(th) / (den * period), -6.0 * (2.0 - 2.0 * np.cos(th)) / (den * period**2)
