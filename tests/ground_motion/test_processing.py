@@ -284,6 +284,25 @@ def test_fidelity_identical_and_half():
         fidelity(target, target[:-1], dt)
 
 
+def test_sa_within_10pct_counts_the_ordinates_inside_the_band():
+    """Spectra are linear: a copy scaled by c has every ordinate at ratio c. Low-passing a broadband signal
+    lowers only the short-period ordinates: the share is that of the periods left within 10 %, counted here
+    from the two spectra themselves."""
+    dt = 0.01
+    t = np.arange(0.0, 20.0, dt)
+    target = _smooth_signal(t)
+    for c, share in ((1.0, 1.0), (1.09, 1.0), (0.91, 1.0), (1.11, 0.0), (0.5, 0.0)):
+        assert fidelity(target, c * target, dt)["sa_within_10pct"] == share, c
+    rng = np.random.default_rng(1)
+    noise = rng.standard_normal(t.size)
+    smooth = np.convolve(noise, np.ones(9) / 9, mode="same")  # a 9-sample moving mean: kills the short periods
+    f = fidelity(noise, smooth, dt)
+    sr = f["spectrum_ratio"]
+    ratio = np.array(sr["achieved_Sa"]) / np.array(sr["target_Sa"])
+    assert f["sa_within_10pct"] == np.count_nonzero(np.abs(ratio - 1) <= 0.1) / ratio.size
+    assert 0.0 < f["sa_within_10pct"] < 1.0
+
+
 def test_compare_displacement_analytic():
     d2 = np.sin(np.linspace(0, 6, 500))
     c = compare_displacement(2 * d2, d2)

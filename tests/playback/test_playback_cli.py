@@ -59,7 +59,8 @@ def test_playback_writes_json_csv_and_plot(tmp_path, short_table) -> None:
     rc = main(["playback", str(short_table), "--problem", str(_problem(tmp_path, "servo_period_s = 0.001")),
                "--out", str(out)])  # fmt: skip
     assert rc == 0
-    assert {p.name for p in out.iterdir()} == {"playback.json", "played.csv", "playback.png", ".capaman_result.json"}
+    assert {p.name for p in out.iterdir()} == {"playback.json", "played.csv", "played_substeps.csv", "playback.png",
+                                               ".capaman_result.json"}  # fmt: skip
     r = json.loads((out / "playback.json").read_text())
     for key in ("peak_error_deg", "rms_error_deg", "per_crank", "pose_error", "saturated_s", "feedforward",
                 "settings", "versions", "limits", "gains_used", "linear_loop"):  # fmt: skip
