@@ -7,6 +7,8 @@ than the table's model (``mass_error = 0.2``), the case of the issue.
 
 from __future__ import annotations
 
+import contextlib
+import io
 import tempfile
 import time
 from collections.abc import Callable
@@ -34,7 +36,8 @@ def run(print_line: Callable[[str], None] = print, quick: bool = False) -> None:
         out = Path(tmp) / "q"
         args = ["quake", "check", "--problem", str(path), "--no-search", "--time-scale", str(TIME_SCALE),
                 "--out", str(out)] + (["--record-window", "0,10"] if quick else [])  # fmt: skip
-        code = main(args)
+        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+            code = main(args)  # the check's own lines are not the benchmark's
         if code != 0:
             print_line(f"compensate: the quake check of {path.name} exited {code}; no table to compensate")
             return

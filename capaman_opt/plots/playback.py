@@ -59,17 +59,28 @@ def playback_figure(res: PlaybackResult, title: str = "") -> Figure:
     n = 4 if quake else 3
     fig, axs = plt.subplots(n, 1, figsize=(10, 2.6 * n + 0.6), sharex=True, constrained_layout=True)
     t = res.t
+    tail = res.tail if res.tail is not None and res.tail.ticks else None
+    tt = t[-1] + res.settings.servo_period_s * np.arange(1, tail.ticks + 1) if tail is not None else t[:0]
+    end = res.reference.alpha[-1]
     for k in range(3):
-        axs[0].plot(t, np.degrees(res.reference.alpha[:, k]), color="0.6", lw=2.4, ls=STYLES[k],
+        axs[0].plot(np.concatenate([t, tt]), np.degrees(np.concatenate([res.reference.alpha[:, k],
+                    np.full(tt.size, end[k])])), color="0.6", lw=2.4, ls=STYLES[k],
                     label=f"alpha{k + 1} reference")  # fmt: skip
-        axs[0].plot(t, np.degrees(res.record.alpha[:, k]), color=COLORS[k], lw=1.0, ls=STYLES[k],
-                    label=f"alpha{k + 1} played")  # fmt: skip
-        axs[1].plot(t, np.degrees(res.error[:, k]), color=COLORS[k], lw=1.0, ls=STYLES[k], label=f"err{k + 1}")
-        axs[2].plot(t, res.record.u[:, k], color=COLORS[k], lw=1.0, ls=STYLES[k], label=f"tau_cmd{k + 1}")
+        played = res.record.alpha[:, k] if tail is None else np.concatenate([res.record.alpha[:, k], tail.alpha[:, k]])
+        err = res.error[:, k] if tail is None else np.concatenate([res.error[:, k], end[k] - tail.alpha[:, k]])
+        u = res.record.u[:, k] if tail is None else np.concatenate([res.record.u[:, k], tail.u[:, k]])
+        tk = np.concatenate([t, tt])
+        axs[0].plot(tk, np.degrees(played), color=COLORS[k], lw=1.0, ls=STYLES[k], label=f"alpha{k + 1} played")
+        axs[1].plot(tk, np.degrees(err), color=COLORS[k], lw=1.0, ls=STYLES[k], label=f"err{k + 1}")
+        axs[2].plot(tk, u, color=COLORS[k], lw=1.0, ls=STYLES[k], label=f"tau_cmd{k + 1}")
+    if tail is not None:
+        for i, ax in enumerate(axs[:3]):
+            ax.axvspan(t[-1], tt[-1], color="0.85", alpha=0.5, lw=0,
+                       label=f"past the table's end ({res.settling['time_s']:.3g} s to settle)" if i == 1 else None)
     _decorate(axs[0], "(a) crank angles: reference (grey) and played", "alpha (deg)")
     m = res.metrics
     _decorate(axs[1], f"(b) tracking error alpha_ref - alpha: peak {m['peak_error_deg']:.3g} deg, "
-              f"RMS {m['rms_error_deg']:.3g} deg", "error (deg)")  # fmt: skip
+              f"RMS {m['rms_error_deg']:.3g} deg (over the table)", "error (deg)")  # fmt: skip
     _limits(axs[2], res)
     _decorate(axs[2], f"(c) commanded torque (feed-forward {'on' if res.settings.feedforward else 'off'}); "
               f"saturated {m['saturated_s']:.3g} s", "tau_cmd (N m)")  # fmt: skip
@@ -82,11 +93,12 @@ def playback_figure(res: PlaybackResult, title: str = "") -> Figure:
 
 
 def _accel_panel(ax: Axes, res: PlaybackResult) -> None:
+    ev = res.fine if res.fine is not None else res.played
     for j, (axis, f) in enumerate(res.quake["axes"].items()):
         i = "xyz".index(axis)
-        ax.plot(res.t, res.played.pose_ddot[:, i], color=COLORS[j], lw=0.8, ls=STYLES[j],
+        ax.plot(ev.t, ev.pose_ddot[:, i], color=COLORS[j], lw=0.8, ls=STYLES[j],
                 label=f"{axis}_ddot played (PGA ratio {f['pga_ratio']:.3f}, corr. {f['correlation']:.4f})")  # fmt: skip
-    _decorate(ax, "(d) platform acceleration of the played motion", "acceleration (m/s^2)")
+    _decorate(ax, "(d) platform acceleration of the played motion, at every substep", "acceleration (m/s^2)")
 
 
 def feedforward_figure(with_ff: PlaybackResult, without_ff: PlaybackResult, title: str = "") -> Figure:
