@@ -296,7 +296,7 @@ def compensate(
     target = target_angles(table, model)
     t0 = time.perf_counter()
     res = first if first is not None else play(table, model, settings, limits, progress)
-    plays = [time.perf_counter() - t0]
+    plays = [res.stats["total_s"] if first is not None else time.perf_counter() - t0]
     entries = [iteration_entry(0, res.quake, "model play of the table", res)]
     inverse = LoopInverse(model, settings, res.gains, target_at(table, target, res.t))
     drive, corr_s, first_res = table, [], res
