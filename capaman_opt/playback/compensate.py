@@ -11,20 +11,22 @@ mass, payload and friction errors, or an identified model), compare, correct, pl
   played platform motion is the target's when the played cranks follow alpha_T.
 - **Correction.** With e_j = alpha_T(t_j) - alpha_j (the played angles at the servo ticks, the
   encoders' view), the drive angles at the ticks move by
-  r_{i+1} = r_i + G^+(w) e (in the frequency domain, the whole record at once, non-causal),
-  G(w) the loop's response from reference to played angle, linearised at the table's first
-  pose (``linear.reference_response``: the plant, the PID, the zero-order hold, the delay, and
-  the feed-forward the table's torque column adds, the model's inverse dynamics of the drive
-  angles). G^+ = (G^H G + MU^2 I)^-1 G^H: the inverse where the loop passes the reference,
-  bounded (at most 1 / (2 MU)) near the ticks' Nyquist frequency, where it does not.
-  The correction at the ticks is carried to the table's rows by a cubic spline.
+  r_{i+1} = r_i + Q(w) G^+(w) e (in the frequency domain, the whole record at once, non-causal),
+  G(w) the loop's response from reference to played angle (``linear.reference_response``: the
+  plant, the PID, the zero-order hold, the delay, and the feed-forward the table's torque
+  column adds, the model's inverse dynamics of the drive angles, through the spline's
+  derivatives at the ticks), linearised at ``POSES`` poses of the target and blended by the
+  mean crank angle (``LoopInverse``). G^+ = (G^H G + MU^2 I)^-1 G^H: the inverse where the
+  loop passes the reference, bounded (at most 1 / (2 MU)) where it does not; Q a low-pass
+  below the ticks' Nyquist frequency (``q_filter``). The correction at the ticks is carried
+  to the table's rows by a cubic spline.
 - **The drive table** is a crank table like any other: the model's inverse dynamics of the new
   angles is its torque (feed-forward) column; its crank columns are the drive's, its platform
   columns (pose, rates, accelerations) stay the target's, so that playing it again compares
   the played motion with the same target.
 - A measured run (``t_s, alpha{k}_deg``) takes the place of the model's play in the same step.
 
-Every table iterated is checked against the limits like any table (``limits.check`` of the
+The compensated table is checked against the limits like any table (``limits.check`` of the
 model's evaluation of its angles).
 """
 
@@ -35,7 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from capaman_opt.errors import InputError
+from capaman_opt.errors import InfeasibleError, InputError
 from capaman_opt.io.crank_table import crank_table_columns, table_of_columns
 from capaman_opt.limits import LimitCheck, Limits, check, limits_report
 from capaman_opt.model.forward import forward_dynamics
@@ -44,7 +46,7 @@ from capaman_opt.motion import Table
 from capaman_opt.nlp import Progress
 from capaman_opt.playback.drives import Gains, PlaybackSettings
 from capaman_opt.playback.linear import plant_matrices, reference_response, spline_derivatives
-from capaman_opt.playback.run import CrankTable, PlaybackResult, plant_of, play, quake_fidelity
+from capaman_opt.playback.run import CrankTable, PlaybackResult, gains_of, plant_of, play, quake_fidelity, tick_times
 
 MU = 0.2  # floor of the inverse's singular values: its gain stays below 1 / (2 MU) = 2.5
 FIGURES = ("pga_ratio", "correlation", "rms_error_rel", "sa_within_10pct")
@@ -293,6 +295,8 @@ def compensate(
     if not table.is_quake:
         raise InputError("--compensate is for earthquake tables (a t_record_s column and platform columns)",
                          file=table.source)  # fmt: skip
+    if iterations < 1:
+        raise InputError(f"expected at least one iteration, got {iterations}", key="--compensate")
     target = target_angles(table, model)
     t0 = time.perf_counter()
     res = first if first is not None else play(table, model, settings, limits, progress)
@@ -301,6 +305,7 @@ def compensate(
     inverse = LoopInverse(model, settings, res.gains, target_at(table, target, res.t))
     drive, corr_s, first_res = table, [], res
     for i in range(1, iterations + 1):
+        _require_whole(res, i - 1)
         t1 = time.perf_counter()
         alpha = correct(drive, target, res.t, res.record.alpha, inverse)
         cols, ev = drive_columns(table, alpha, model)
@@ -314,6 +319,14 @@ def compensate(
     return Compensation(drive, cols, ev, checks, entries, first_res, res, corr_s, plays)
 
 
+def _require_whole(res: PlaybackResult, i: int) -> None:
+    """Refuse to correct from a play that diverged part way (its error covers only part of the table)."""
+    if res.stats["ticks_played"] < res.stats["ticks"]:
+        what = "the table" if i == 0 else f"the table of iteration {i}"
+        raise InfeasibleError(f"compensation stopped: {what} played only {res.stats['ticks_played']} of "
+                              f"{res.stats['ticks']} ticks ({res.message[0]})")  # fmt: skip
+
+
 def correct_measured(
     table: CrankTable,
     run: CrankTable,
@@ -325,21 +338,20 @@ def correct_measured(
     """The correction step on a measured run of ``table`` in place of the model's play.
 
     The run's angles at the servo ticks (``measured_angles``) are the played ones. Entries:
-    the measured run's fidelity (its angles' spline through the model's kinematics, at its
-    samples), then the model's play of the corrected table (a prediction).
+    the measured run's fidelity (the spline of its angles at the ticks through the model's
+    kinematics: the encoders do not see between ticks), then the model's play of the corrected
+    table (a prediction).
     """
     if not table.is_quake:
         raise InputError("--measured is for earthquake tables (a t_record_s column and platform columns)",
                          file=table.source)  # fmt: skip
-    from capaman_opt.playback.run import tick_times
-
     target = target_angles(table, model)
     t = tick_times(table, settings.servo_period_s)
     played = measured_angles(run, t)
-    ev_run = model.evaluate(Table(run.t, run.alpha, source=run.source).sample(run.t))
-    dt = float(np.mean(np.diff(run.t)))
-    entries = [iteration_entry(0, quake_fidelity(table, run.t, ev_run, settings, dt), f"measured run {run.source}")]
-    gains = settings.gains(np.diag(np.array(plant_of(model, settings)[1].mass(table.alpha[0]))))
+    ev_run = model.evaluate(Table(run.t, run.alpha, source=run.source).sample(t))
+    fid = quake_fidelity(table, t, ev_run, settings, settings.servo_period_s)
+    entries = [iteration_entry(0, fid, f"measured run {run.source}")]
+    gains = gains_of(plant_of(model, settings)[1], settings, table.alpha[0])
     t1 = time.perf_counter()
     inverse = LoopInverse(model, settings, gains, target_at(table, target, t))
     alpha = correct(table, target, t, played, inverse)

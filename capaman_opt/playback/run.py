@@ -328,7 +328,7 @@ def play(
         raise InfeasibleError(findings[0])
     tt, ref_n = t[:n], _truncate_traj(ref, n)
     played = s.plant.evaluate(Trajectory(tt, rec.alpha, rec.alpha_dot, rec.alpha_ddot))
-    fine = played if s.substeps == 1 else s.plant.evaluate(fine_trajectory(tt, rec))
+    fine = played if s.substeps == 1 else s.plant.evaluate(fine_trajectory(tt, rec, st.servo_period_s))
     error = ref_n.alpha - rec.alpha
     pose_err = played.pose - model.direct(ref_n.alpha)["pose"]
     checks = _played_checks(played, rec, limits, s.limit)
@@ -362,10 +362,10 @@ def settle_ticks(spectral_radius: float) -> int:
     return int(min(_MAX_SETTLE_TICKS, math.ceil(math.log(SETTLE_FACTOR) / math.log(spectral_radius))))
 
 
-def fine_trajectory(t: np.ndarray, rec: LoopRecord) -> Trajectory:
+def fine_trajectory(t: np.ndarray, rec: LoopRecord, period: float) -> Trajectory:
     """The played crank motion at every RK4 substep (t_j + i T_s / k), from the loop's record."""
     k = rec.substeps
-    h = (t[1] - t[0]) / k if t.size > 1 else 0.0
+    h = period / k
     tf = (t[:, None] + h * np.arange(k)[None, :]).ravel()
     return Trajectory(tf, rec.fine_alpha, rec.fine_alpha_dot, rec.fine_alpha_ddot)
 
@@ -408,11 +408,17 @@ def plant_of(model: Model, st: PlaybackSettings) -> tuple[Model, ForwardDynamics
     return plant, forward_dynamics(plant, st.drive.reflected_inertia)
 
 
+def gains_of(fd: ForwardDynamics, st: PlaybackSettings, alpha0: np.ndarray) -> Gains:
+    """The gains in use: the settings', the missing ones from the bandwidth and the plant's effective crank
+    inertias at the first pose ``alpha0`` (the diagonal of its mass matrix, the rotor included)."""
+    return st.gains(np.diag(np.array(fd.mass(alpha0))))
+
+
 def _setup(model: Model, st: PlaybackSettings, ref: Trajectory, tau_table: np.ndarray, limits: Limits | None) -> _Setup:
     """The plant, its gains and loop parameters; refuses a loop that is unstable at the servo period."""
     plant, fd = plant_of(model, st)
     inertia = np.diag(np.array(fd.mass(ref.alpha[0])))
-    gains = st.gains(inertia)
+    gains = gains_of(fd, st, ref.alpha[0])
     fr = st.friction
     slope = np.asarray(fr.viscous_Nms) + np.asarray(fr.coulomb_Nm) / fr.omega_eps_radps
     lin = closed_loop(fd, ref.alpha[0], gains, st.servo_period_s, st.delay, damping=slope)

@@ -144,19 +144,21 @@ def compensation_figure(comp: Compensation, title: str = "") -> Figure:
     axes = list((last.quake or {}).get("axes", {}))
     fig, axs = plt.subplots(len(axes) + 1, 1, figsize=(10, 2.8 * (len(axes) + 1) + 0.6), constrained_layout=True)
     axs = np.atleast_1d(axs)
-    target = _target(comp.table, last.fine.t)
+    t_all = last.fine.t
+    target = _target(comp.table, t_all)
     for j, axis in enumerate(axes):
         i = "xyz".index(axis)
         ax = axs[j]
-        ax.plot(last.fine.t, target[i], color="0.55", lw=2.0, label=f"{axis}_ddot target")
+        win = _window(t_all, target[i])  # the 3 s around the target's peak: the whole record is too dense to read
+        ax.plot(t_all[win], target[i][win], color="0.55", lw=2.0, label=f"{axis}_ddot target")
         for res, word, color in ((comp.first, "uncompensated", "tab:red"), (last, "compensated", "tab:blue")):
             if res is None:
                 continue
             f = res.quake["axes"][axis]
-            ax.plot(res.fine.t, res.fine.pose_ddot[:, i], color=color, lw=0.7,
+            w = (res.fine.t >= t_all[win][0]) & (res.fine.t <= t_all[win][-1])
+            ax.plot(res.fine.t[w], res.fine.pose_ddot[w, i], color=color, lw=0.7,
                     label=f"{word}: PGA ratio {f['pga_ratio']:.3f}, corr. {f['correlation']:.3f}, "
                           f"{100 * f['sa_within_10pct']:.0f} % of Sa within 10 %")  # fmt: skip
-        _zoom(ax, last.fine.t, target[i])
         _decorate(ax, f"({'abcd'[j]}) platform {axis} acceleration at every substep, around its peak",
                   "acceleration (m/s^2)")  # fmt: skip
         ax.set_xlabel("t (s)")
@@ -184,7 +186,7 @@ def _target(table: CrankTable, t: np.ndarray) -> list[np.ndarray]:
     return out
 
 
-def _zoom(ax: Axes, t: np.ndarray, target: np.ndarray, half_s: float = 1.5) -> None:
-    """Show the 3 s around the target's peak (the whole record is too dense to read)."""
+def _window(t: np.ndarray, target: np.ndarray, half_s: float = 1.5) -> np.ndarray:
+    """The samples within ``half_s`` of the target's peak."""
     tp = float(t[int(np.argmax(np.abs(target)))])
-    ax.set_xlim(max(t[0], tp - half_s), min(t[-1], tp + half_s))
+    return (t >= tp - half_s) & (t <= tp + half_s)

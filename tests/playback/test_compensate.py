@@ -1,7 +1,7 @@
 """``capaman-opt playback TABLE --compensate N`` and ``--measured RUN.csv`` on El Centro UP (issue 22, part 3).
 
 The table is the shipped vertical problem's quake check table of the record's strong-motion
-window (record time 0-10 s: its PGA is at 2.3 s), played at a 4 ms servo on a plant 20 %
+window (record time 0-6 s: its PGA is at 2.3 s), played at a 4 ms servo on a plant 20 %
 heavier than the table's model. The full 53.8 s record's figures are in the README.
 """
 
@@ -31,7 +31,7 @@ def _csv(path: Path) -> tuple[list[str], np.ndarray]:
 @pytest.fixture(scope="module")
 def table(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("elcentro") / "check"
-    assert main(["quake", "check", "--problem", str(PROBLEM), "--no-search", "--record-window", "0,10",
+    assert main(["quake", "check", "--problem", str(PROBLEM), "--no-search", "--record-window", "0,6",
                  "--out", str(out)]) == 0  # fmt: skip
     return out / "crank_table.csv"
 
@@ -121,29 +121,43 @@ def test_settling_past_the_table_end(compensated) -> None:
     assert s["error_at_settling_end_deg"] <= max(s["error_at_table_end_deg"], 1e-6)
 
 
-def test_a_measured_run_gives_the_model_plays_correction(table, compensated, tmp_path) -> None:
+def test_a_measured_run_gives_the_model_plays_correction(table, compensated) -> None:
     """The model's own play written as a run (played.csv: t_s, alpha{k}_deg at the ticks; the compensating run
-    wrote the table's uncompensated play) corrects the table as --compensate 1 does."""
-    play = compensated
-    one = tmp_path / "one"
-    assert main(["playback", str(table), *PLAY, "--compensate", "1", "--out", str(one)]) == 0
-    meas = tmp_path / "meas"
-    assert main(["playback", str(table), *PLAY, "--measured", str(play / "played.csv"), "--out", str(meas)]) == 0
-    h1, d1 = _csv(one / "compensated_table.csv")
-    h2, d2 = _csv(meas / "compensated_table.csv")
-    assert h1 == h2
+    wrote the table's uncompensated play) corrects the table as one iteration on the model does."""
+    from capaman_opt.io import playback_problem, problem_file
+    from capaman_opt.io.crank_table import read_crank_table
+    from capaman_opt.model.model import Model
+    from capaman_opt.playback.compensate import compensate, correct_measured
+    from capaman_opt.playback.drives import PlaybackSettings
+
+    problem = problem_file.load(PROBLEM)
+    limits, _ = playback_problem.limits_for(problem, None)
+    model = Model(problem.robot, problem.payload, problem.load)
+    st = PlaybackSettings(servo_period_s=0.004, mass_error=0.2)
+    tab = read_crank_table(table)
+    one = compensate(tab, model, st, limits, 1)
+    meas = correct_measured(tab, read_crank_table(compensated / "played.csv"), model, st, limits)
+    assert list(meas.columns) == list(one.columns)
     # played.csv holds the angles in degrees: read back they differ from the model's radians by an ulp
     # (1e-14 deg). The angles and torques agree to that; the acceleration column, the spline's second
     # derivative over 1 ms rows, magnifies it by about 6 / dt^2 = 6e6, to 1e-7 deg/s^2.
-    c1, c2 = dict(zip(h1, d1.T, strict=True)), dict(zip(h2, d2.T, strict=True))
-    for name in h1:
+    for name, col in one.columns.items():
         tol = 1e-6 if "ddot" in name else 1e-9
-        np.testing.assert_allclose(c2[name], c1[name], rtol=0, atol=tol, equal_nan=True, err_msg=name)
-    np.testing.assert_allclose(c2["alpha1_deg"], c1["alpha1_deg"], rtol=0, atol=1e-11)
-    r = json.loads((meas / "playback.json").read_text())["compensation"]
-    assert r["measured"] == str(play / "played.csv")
-    assert [e["iteration"] for e in r["iterations"]] == [0, 1]
-    assert r["iterations"][0]["source"].startswith("measured run")
+        np.testing.assert_allclose(meas.columns[name], col, rtol=0, atol=tol, equal_nan=True, err_msg=name)
+    np.testing.assert_allclose(meas.columns["alpha1_deg"], one.columns["alpha1_deg"], rtol=0, atol=1e-11)
+    assert [e["iteration"] for e in meas.iterations] == [0, 1]
+    assert meas.iterations[0]["source"].startswith("measured run")
+    assert meas.iterations[1]["pga_ratio"] == pytest.approx(one.iterations[1]["pga_ratio"], rel=1e-6)
+
+
+def test_the_measured_option_writes_the_corrected_table(table, compensated, tmp_path) -> None:
+    out = tmp_path / "meas"
+    run = compensated / "played.csv"
+    assert main(["playback", str(table), *PLAY, "--measured", str(run), "--out", str(out)]) == 0
+    r = json.loads((out / "playback.json").read_text())["compensation"]
+    assert r["measured"] == str(run) and r["within_limits"] is True
+    h, _ = _csv(out / "compensated_table.csv")
+    assert h == _csv(table)[0]
 
 
 @pytest.mark.parametrize(
@@ -174,3 +188,19 @@ def test_bad_compensation_options_exit_2(table, tmp_path, capsys) -> None:
                      encoding="utf-8")  # fmt: skip
     assert main(["playback", str(crank), "--compensate", "1", *out]) == 2
     assert "earthquake tables" in capsys.readouterr().err
+
+
+def test_a_compensated_table_over_a_limit_is_not_written_and_exits_3(table, tmp_path, capsys) -> None:
+    """At a torque limit just above the table's own peak (0.857 N m) the heavier plant saturates, and the drive
+    table that asks it for the target's accelerations needs more torque than the limit."""
+    p = tmp_path / "tight.toml"
+    p.write_text('name = "tight"\n\n[limits]\ntorque_Nm = 0.86\n', encoding="utf-8")
+    out = tmp_path / "o"
+    rc = main(["playback", str(table), "--problem", str(p), "--servo-period", "0.004", "--mass-error", "0.2",
+               "--compensate", "1", "--out", str(out)])  # fmt: skip
+    assert rc == 3
+    assert "the compensated table breaks its limits (torque of crank" in capsys.readouterr().err
+    assert not (out / "compensated_table.csv").exists()
+    r = json.loads((out / "playback.json").read_text())["compensation"]
+    assert r["within_limits"] is False and r["limits"]["torque"]["ok"] is False
+    assert r["limits"]["torque"]["peak"] > 0.86
