@@ -149,7 +149,7 @@ def compensation_figure(comp: Compensation, title: str = "") -> Figure:
     for j, axis in enumerate(axes):
         i = "xyz".index(axis)
         ax = axs[j]
-        win = _window(t_all, target[i])  # the 3 s around the target's peak: the whole record is too dense to read
+        win = _window(t_all, target[i])  # around the target's peak: the whole record is too dense to read
         ax.plot(t_all[win], target[i][win], color="0.55", lw=2.0, label=f"{axis}_ddot target")
         for res, word, color in ((comp.first, "uncompensated", "tab:red"), (last, "compensated", "tab:blue")):
             if res is None:
@@ -160,7 +160,8 @@ def compensation_figure(comp: Compensation, title: str = "") -> Figure:
                     label=f"{word}: PGA ratio {f['pga_ratio']:.3f}, corr. {f['correlation']:.3f}, "
                           f"{100 * f['sa_within_10pct']:.0f} % of Sa within 10 %")  # fmt: skip
         _decorate(ax, f"({'abcd'[j]}) platform {axis} acceleration at every substep, around its peak",
-                  "acceleration (m/s^2)")  # fmt: skip
+                  "acceleration (m/s^2)", legend=False)  # fmt: skip
+        ax.legend(fontsize=7, ncol=1, loc="lower right")
         ax.set_xlabel("t (s)")
     ax = axs[-1]
     its = [e for e in comp.iterations if "pga_ratio" in e]
@@ -186,7 +187,7 @@ def _target(table: CrankTable, t: np.ndarray) -> list[np.ndarray]:
     return out
 
 
-def _window(t: np.ndarray, target: np.ndarray, half_s: float = 1.5) -> np.ndarray:
+def _window(t: np.ndarray, target: np.ndarray, half_s: float = 0.6) -> np.ndarray:
     """The samples within ``half_s`` of the target's peak."""
     tp = float(t[int(np.argmax(np.abs(target)))])
     return (t >= tp - half_s) & (t <= tp + half_s)
