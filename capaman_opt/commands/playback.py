@@ -1,12 +1,15 @@
 """``capaman-opt playback [TABLE.csv] [--problem P.toml] [--out DIR]``: play a crank table through the drives.
 
 Parse (problem, ``[playback]``/``[drive]``, the table) -> ``playback.play`` -> write
-``DIR/playback.json``, ``DIR/played.csv`` and ``DIR/playback.png`` (and, with
-``--compare-feedforward``, ``DIR/feedforward.png``). The table is TABLE, else the
+``DIR/playback.json``, ``DIR/played.csv``, ``DIR/played_substeps.csv`` and ``DIR/playback.png``
+(and, with ``--compare-feedforward``, ``DIR/feedforward.png``; with ``--compensate N`` or
+``--measured RUN.csv``, an earthquake table's ``DIR/compensated_table.csv`` and
+``DIR/compensation.png``, by ``playback.compensate``). The table is TABLE, else the
 problem's ``[playback] table``, else its ``[motion]`` sampled at ``[export] rate_hz``
 (the table ``simulate`` would write). Default DIR: ``results/playback_<name>/``.
 Exit 0, 2 (bad input), 3 (the played motion breaks a limit, passes ``max_error_deg``,
-diverges, or the loop is unstable at the servo period).
+diverges, or the loop is unstable at the servo period; with compensation: the compensated
+table breaks a limit, then it is not written, or its play fails).
 """
 
 from __future__ import annotations

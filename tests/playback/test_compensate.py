@@ -204,3 +204,50 @@ def test_a_compensated_table_over_a_limit_is_not_written_and_exits_3(table, tmp_
     r = json.loads((out / "playback.json").read_text())["compensation"]
     assert r["within_limits"] is False and r["limits"]["torque"]["ok"] is False
     assert r["limits"]["torque"]["peak"] > 0.86
+
+
+@pytest.mark.parametrize("f_hz", [20.0, 45.0])
+def test_the_loops_response_is_the_nonlinear_plays(f_hz) -> None:
+    """linear.reference_response (the inverse's model) against the nonlinear closed loop: a 0.02 deg sine about
+    a pose, played at 4 ms on the 20 % heavier plant, its steady response fitted at the ticks. The nonlinear
+    terms are of the relative order of the amplitude (3.5e-4 rad); near the loop's resonance (45 Hz) the gain
+    is about 2.8."""
+    from capaman_opt import Model, Sine
+    from capaman_opt.model.forward import forward_dynamics
+    from capaman_opt.playback.drives import PlaybackSettings
+    from capaman_opt.playback.linear import plant_matrices, reference_response
+    from capaman_opt.playback.run import CrankTable, plant_of, play
+
+    model, st = Model(), PlaybackSettings(servo_period_s=0.004, mass_error=0.2)
+    a0, amp, w = np.radians(np.full(3, 58.6)), math.radians(0.02), 2 * math.pi * f_hz
+    tr = Sine(a0, np.full(3, amp), np.full(3, f_hz), np.zeros(3), 1.0).sample(np.linspace(0.0, 1.0, 1001))
+    res = play(CrankTable(tr.t, tr.alpha, model.torques(tr.alpha, tr.alpha_dot, tr.alpha_ddot)), model, st)
+    on = res.t > 0.5  # the start's transient has decayed (spectral radius 0.91 a tick: 1e-10 after 0.5 s)
+    basis = np.column_stack([np.sin(w * res.t[on]), np.cos(w * res.t[on]), np.ones(int(on.sum()))])
+    a, b, _ = np.linalg.lstsq(basis, res.record.alpha[on, 0] - a0[0], rcond=None)[0]
+    played = (b - 1j * a) / (-1j * amp)  # complex amplitudes: sin(wt) = Re(-i e^(iwt))
+    g = reference_response(plant_of(model, st)[1], a0, res.gains, 0.004, np.array([f_hz]),
+                           plant_matrices(forward_dynamics(model), a0))  # fmt: skip
+    linear = (g[0] @ np.ones(3))[0]  # the cranks move together
+    assert abs(linear) > 1.05
+    assert abs(played - linear) < 1e-4 * abs(linear)
+
+
+def test_spline_derivatives_are_scipys_at_the_knots() -> None:
+    """What the feed-forward sees of a correction at the ticks: SciPy's cubic spline through samples of
+    e^(iwt), its derivatives at an interior knot, against linear.spline_derivatives."""
+    from scipy.interpolate import CubicSpline
+
+    from capaman_opt.playback.linear import spline_derivatives
+
+    period, f = 0.004, np.array([5.0, 50.0, 100.0])
+    t = period * np.arange(400)
+    d1, d2 = spline_derivatives(f, period)
+    for k, fk in enumerate(f):
+        s = CubicSpline(t, np.exp(2j * math.pi * fk * t))
+        j = 200  # far from the ends: the not-a-knot conditions' effect has died out
+        z = np.exp(2j * math.pi * fk * t[j])
+        assert s(t[j], 1) / z == pytest.approx(d1[k], rel=1e-9)
+        assert s(t[j], 2) / z == pytest.approx(d2[k], rel=1e-9)
+    w = 2 * math.pi * f[0]
+    assert d2[0] == pytest.approx(-(w**2), rel=2e-3)  # at low frequency, the derivative itself
