@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from capaman_opt.errors import InputError
-from capaman_opt.model.model import Evaluation
+from capaman_opt.model.model import Evaluation, pose_rotation, rotation_angle
 
 DEG = math.pi / 180.0
 
@@ -44,6 +44,12 @@ class Limits:
     alpha_min, alpha_max : crank range (rad).
     stroke : |s_k| bound (m).
     cone : spherical-joint cone half angle (rad): angle between rod and platform normal.
+    parasitic_rotation : bound on the platform's rotation from home (rad): the angle of
+        R_home^T R (``model.rotation_angle``); home is the quake target's home pose, else the
+        motion's first sample.
+    continuous_torque : bound on the RMS torque of each crank (N m, a motor's continuous,
+        thermal rating), over each window the check names (``rms_weights``): the whole
+        motion, and for a record its D5-95 window too.
     dk_margin : least DK validity margin (dimensionless, > 0; default 1e-3).
     cond_max : bound on the condition number of the 6x6 force system (force-singularity guard).
     torque_rate : |d tau_k / dt| bound (N m/s).
@@ -61,6 +67,8 @@ class Limits:
     alpha_max: float | None = None
     stroke: float | None = None
     cone: float | None = None
+    parasitic_rotation: float | None = None
+    continuous_torque: float | None = None
     dk_margin: float | None = 1e-3
     cond_max: float | None = 1e4
     torque_rate: float | None = None
@@ -171,6 +179,8 @@ FILE_KEYS: dict[str, tuple[str, float]] = {
     "alpha_max": ("alpha_max_deg", DEG),
     "stroke": ("stroke_m", 1.0),
     "cone": ("cone_deg", DEG),
+    "parasitic_rotation": ("parasitic_rotation_deg", DEG),
+    "continuous_torque": ("continuous_torque_Nm", 1.0),
     "dk_margin": ("dk_margin", 1.0),
     "cond_max": ("cond_max", 1.0),
     "torque_rate": ("torque_rate_Nmps", 1.0),
@@ -230,6 +240,9 @@ KINDS: dict[str, LimitKind] = {
         LimitKind("jerk", "jerk", "deg/s^3", DEG, True, True, {MAX: "jerk_degps3"}),
         LimitKind("crank_range", "angle", "deg", DEG, True, False, {MAX: "alpha_max_deg", MIN: "alpha_min_deg"}),
         LimitKind("cone", "spherical-joint cone angle", "deg", DEG, False, False, {MAX: "cone_deg"}),
+        LimitKind("parasitic_rotation", "platform rotation from home", "deg", DEG, False, False,
+                  {MAX: "parasitic_rotation_deg"}),  # fmt: skip
+        LimitKind("continuous_torque", "RMS torque", "N m", 1.0, True, True, {MAX: "continuous_torque_Nm"}),
         LimitKind("dk_margin", "direct-kinematics validity margin", "", 1.0, False, False, {MIN: "dk_margin"}),
         LimitKind("cond", "condition number of the force system", "", 1.0, False, False, {MAX: "cond_max"}),
         LimitKind("ik", "inverse-kinematics residual", "m", 1.0, False, False, {MAX: "ik_residual_m"}),
@@ -237,12 +250,14 @@ KINDS: dict[str, LimitKind] = {
     )
 }
 DYNAMIC = frozenset(n for n, k in KINDS.items() if k.dynamic)
+#: Limits of a figure over a window of samples (the RMS torque), not of each sample.
+WINDOWED = frozenset({"continuous_torque"})
 #: Short names for screen summaries.
 SHORT = {
     "torque": "torque", "speed": "speed", "accel": "acceleration", "torque_speed": "motor line",
     "stroke": "stroke", "torque_rate": "torque rate", "jerk": "jerk", "crank_range": "crank range",
-    "cone": "cone", "dk_margin": "DK margin", "cond": "force-system condition", "ik": "IK residual",
-    "ik_cond": "IK condition",
+    "cone": "cone", "parasitic_rotation": "parasitic rotation", "continuous_torque": "RMS torque",
+    "dk_margin": "DK margin", "cond": "force-system condition", "ik": "IK residual", "ik_cond": "IK condition",
 }  # fmt: skip
 
 
@@ -303,29 +318,51 @@ class LimitCheck:
         return d
 
 
-def limits_report(checks: Sequence[LimitCheck], t_record: Callable[[LimitCheck], float] | None = None) -> dict:
+def limits_report(
+    checks: Sequence[LimitCheck],
+    t_record: Callable[[LimitCheck], float] | None = None,
+    approach: Sequence[LimitCheck] = (),
+) -> dict:
     """The one ``"limits"`` shape of every output: per limit name, the worst crank's entry and, for a limit
     checked per crank, ``per_crank`` (each entry: checked, peak, limit, margin, margin_rel, t_s, crank, unit,
     label, ok, source, side; ``t_record_s`` too when ``t_record`` gives the record time of a check's worst
-    sample)."""
+    sample).
+
+    ``approach`` : the same limits evaluated on the approach to an unreachable span only (a quake check's
+    samples left out of the demand, ``quake.feasibility``); each entry whose limit has one gets
+    ``approach_peak`` and ``approach_t_s`` (``approach_t_record_s``), the worst crank's entry the largest
+    over the cranks (with ``approach_crank``).
+    """
     by: dict[str, list[LimitCheck]] = {}
     for c in checks:
         by.setdefault(c.name, []).append(c)
+    near = {(c.name, c.crank): c for c in approach}
 
-    def entry(c: LimitCheck) -> dict:
+    def rec(c: LimitCheck) -> float | None:
+        tr = t_record(c) if t_record is not None else math.nan
+        return tr if math.isfinite(tr) else None
+
+    def entry(c: LimitCheck, a: LimitCheck | None) -> dict:
         e = {"checked": True, "peak": c.peak, "limit": c.limit, "margin": c.margin, "margin_rel": c.margin_rel,
              "t_s": c.t_s, "crank": c.crank, "unit": c.unit, "label": c.label, "ok": c.ok, "source": c.source,
              "side": c.side}  # fmt: skip
         if t_record is not None:
-            tr = t_record(c)
-            e["t_record_s"] = tr if math.isfinite(tr) else None
+            e["t_record_s"] = rec(c)
+        if a is not None:
+            e.update(approach_peak=a.peak, approach_t_s=a.t_s)
+            if t_record is not None:
+                e["approach_t_record_s"] = rec(a)
         return e
 
     out: dict[str, dict] = {}
     for name, cs in by.items():
-        e = entry(min(cs, key=lambda c: c.margin_rel))
+        ours = [a for a in approach if a.name == name]
+        top = max(ours, key=lambda a: a.peak) if ours else None
+        e = entry(min(cs, key=lambda c: c.margin_rel), top)
+        if top is not None and top.crank is not None:
+            e["approach_crank"] = top.crank
         if len(cs) > 1 or cs[0].crank is not None:
-            e["per_crank"] = [entry(c) for c in cs]
+            e["per_crank"] = [entry(c, near.get((c.name, c.crank))) for c in cs]
         out[name] = e
     return out
 
@@ -398,6 +435,7 @@ def sample_margins(
     tau: np.ndarray | None = None,
     s: np.ndarray | None = None,
     cone: np.ndarray | None = None,
+    rotation: np.ndarray | None = None,
     dk_margin: np.ndarray | None = None,
     cond: np.ndarray | None = None,
     jerk: np.ndarray | None = None,
@@ -407,6 +445,7 @@ def sample_margins(
     ik_cond: np.ndarray | None = None,
     ik_cond_max: float | None = None,
     ik_source: str = "default",
+    rms_weights: Sequence[np.ndarray] | None = None,
 ) -> list[Margin]:
     """Per-sample margins of every limit whose bound is set and whose values are given.
 
@@ -417,12 +456,17 @@ def sample_margins(
     alpha, alpha_dot, alpha_ddot, tau, s, jerk, torque_rate : (N, 3) crank angles (rad),
         speeds (rad/s), accelerations (rad/s^2), torques (N m), strokes (m), jerks
         (rad/s^3), torque rates (N m/s).
-    cone : (N,) spherical-joint cone angle (rad); dk_margin : (N,) or (N, k) DK validity
-        margins (the least is used); cond : (N,) force-system condition number.
+    cone : (N,) spherical-joint cone angle (rad); rotation : (N,) platform rotation from home
+        (rad); dk_margin : (N,) or (N, k) DK validity margins (the least is used); cond : (N,)
+        force-system condition number.
     ik_residual, ik_cond : (N,) IK residual (m) and Jacobian condition number, with their
         bounds ``ik_residual_max`` (m) and ``ik_cond_max`` (not part of ``Limits``: the
         IK is the quake check's own step); ``ik_source`` says whether those bounds were
         given ("problem") or the package's ("default").
+    rms_weights : the windows of the RMS torque (continuous torque limit), each as (N,) weights of
+        the samples (``trapezoid_weights``; 0 outside the window): one margin per window and crank,
+        its value the window's RMS on the window's samples (0 elsewhere). Default: one window, every
+        sample.
 
     Returns
     -------
@@ -430,7 +474,7 @@ def sample_margins(
     """
     t = np.asarray(t, float)
     plain = {"tau": tau, "alpha_dot": alpha_dot, "alpha_ddot": alpha_ddot, "s": s, "cone": cone, "cond": cond,
-             "torque_rate": torque_rate, "jerk": jerk}  # fmt: skip
+             "torque_rate": torque_rate, "jerk": jerk, "rotation": rotation}  # fmt: skip
     per = [
         (name, side, np.abs(plain[arg]) if absolute else np.asarray(plain[arg]), getattr(limits, field))
         for name, side, arg, field, absolute in _PLAIN
@@ -438,6 +482,12 @@ def sample_margins(
     ]
     if tau is not None and alpha_dot is not None and limits.stall_torque is not None:
         per.append(("torque_speed", MAX, motor_line_use(limits, tau, alpha_dot), 1.0))
+    if tau is not None and limits.continuous_torque is not None:
+        for w in rms_weights if rms_weights is not None else [trapezoid_weights(t)]:
+            w = np.asarray(w, float)
+            if np.sum(w) > 0:  # a window of one sample (or none) spans no time: no RMS
+                per.append(("continuous_torque", MAX, np.where(w[:, None] > 0, weighted_rms(tau, w), 0.0),
+                            limits.continuous_torque))  # fmt: skip
     if alpha is not None:
         per += [("crank_range", side, alpha, b) for side, b in ((MAX, limits.alpha_max), (MIN, limits.alpha_min))]
     if dk_margin is not None:
@@ -475,6 +525,7 @@ _PLAIN = (
     ("torque_rate", MAX, "torque_rate", "torque_rate", True),
     ("jerk", MAX, "jerk", "jerk", True),
     ("cone", MAX, "cone", "cone", False),
+    ("parasitic_rotation", MAX, "rotation", "parasitic_rotation", False),
     ("cond", MAX, "cond", "cond_max", False),
 )
 
@@ -482,6 +533,26 @@ _PLAIN = (
 def motor_line_use(limits: Limits, tau: np.ndarray, alpha_dot: np.ndarray) -> np.ndarray:
     """|tau| / stall_torque + |alpha_dot| / no_load_speed (<= 1 on the motor's torque-speed line)."""
     return np.abs(tau) / limits.stall_torque + np.abs(alpha_dot) / limits.no_load_speed
+
+
+def trapezoid_weights(t: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
+    """(N,) each sample's share of the time a window spans: the trapezoid rule over each contiguous
+    run of the window's samples (``mask``; default every sample), so that sum(w x) is the integral
+    of x over the window and sum(w) its duration; a gap (samples not in it) counts in neither."""
+    t = np.asarray(t, float)
+    m = np.ones(len(t), bool) if mask is None else np.asarray(mask, bool)
+    cell = np.where(m[:-1] & m[1:], np.diff(t), 0.0) / 2.0  # half of each interval inside the window
+    w = np.zeros(len(t))
+    w[:-1] += cell
+    w[1:] += cell
+    return w
+
+
+def weighted_rms(x: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """RMS of the columns of ``x`` (N, k) with sample weights ``w`` (N,): sqrt(sum w x^2 / sum w)."""
+    w = np.asarray(w, float)
+    x = np.where(w[:, None] > 0, np.asarray(x, float), 0.0)  # samples outside the window may be NaN
+    return np.sqrt(np.einsum("n,nk->k", w, x * x) / np.sum(w))
 
 
 def torque_bound(limits: Limits, speed: np.ndarray | float) -> np.ndarray:
@@ -496,18 +567,30 @@ def torque_bound(limits: Limits, speed: np.ndarray | float) -> np.ndarray:
 
 
 def evaluation_margins(
-    ev: Evaluation, limits: Limits, *, jerk: np.ndarray | None = None, torque_rate: np.ndarray | None = None
+    ev: Evaluation,
+    limits: Limits,
+    *,
+    jerk: np.ndarray | None = None,
+    torque_rate: np.ndarray | None = None,
+    home_pose: np.ndarray | None = None,
+    rms_weights: Sequence[np.ndarray] | None = None,
 ) -> list[Margin]:
     """``sample_margins`` of an evaluated trajectory (jerk and torque rate by finite
-    differences unless given, and only when limited)."""
+    differences unless given, and only when limited; the platform rotation from ``home_pose``
+    (6,), else from the first sample, only when limited; ``rms_weights`` the RMS torque's
+    windows, see ``sample_margins``)."""
     t = ev.t
     if limits.torque_rate is not None and torque_rate is None:
         torque_rate = ddt(ev.tau, t)
     if limits.jerk is not None and jerk is None:
         jerk = ev.traj.alpha_dddot if getattr(ev.traj, "alpha_dddot", None) is not None else ddt(ev.traj.alpha_ddot, t)
+    rotation = None
+    if limits.parasitic_rotation is not None and len(t):
+        rotation = rotation_angle(ev.R, ev.R[0] if home_pose is None else pose_rotation(home_pose))
     return sample_margins(
         limits, t, alpha=ev.traj.alpha, alpha_dot=ev.traj.alpha_dot, alpha_ddot=ev.traj.alpha_ddot, tau=ev.tau,
-        s=ev.s, cone=ev.cone, dk_margin=ev.margin, cond=ev.cond, jerk=jerk, torque_rate=torque_rate,
+        s=ev.s, cone=ev.cone, rotation=rotation, dk_margin=ev.margin, cond=ev.cond, jerk=jerk,
+        torque_rate=torque_rate, rms_weights=rms_weights,
     )  # fmt: skip
 
 
@@ -613,6 +696,11 @@ def sentence(
         return (
             f"target out of reach{at}: reached only with the IK condition at {c.peak:.4g}, beyond "
             f"{c.key} = {c.limit:.4g} (too near the alpha = 90 deg singularity)"
+        )
+    if c.name == "continuous_torque":
+        return (
+            f"{c.words} is {c.peak:.4g}{unit}{at}, above the continuous rating {c.key} = {c.limit:.4g}{unit} "
+            f"by {-c.margin_rel * 100:.3g} %"
         )
     if c.name == "ik":
         res = c.peak if residual_m is None else residual_m

@@ -44,16 +44,28 @@ def significant_duration(accel: ArrayLike, dt: float, lo: float = 0.05, hi: floa
 
     Returns 0 for a record with no energy (all zeros).
     """
+    a, b = significant_window(accel, dt, lo, hi)
+    return b - a
+
+
+def significant_window(accel: ArrayLike, dt: float, lo: float = 0.05, hi: float = 0.95) -> tuple[float, float]:
+    """The times (s, from the first sample) at which the Husid curve reaches ``lo`` and ``hi`` of the
+    record's Arias intensity: the window of the significant duration D_lo-hi.
+
+    ``accel`` : (n,) acceleration (m/s^2), or (n, m) components whose energies add (the Husid curve of
+    sum_j a_j^2, e.g. the motion of a point along several axes). (0, 0) for a record with no energy.
+    """
     if not 0.0 <= lo < hi <= 1.0:
-        raise ValueError(f"significant_duration: expected 0 <= lo < hi <= 1, got {lo}, {hi}")
-    a = as_series(accel, "accel")
+        raise ValueError(f"significant_window: expected 0 <= lo < hi <= 1, got {lo}, {hi}")
+    arr = np.asarray(accel, float)
+    a = as_series(np.sqrt(np.sum(arr * arr, axis=1)) if arr.ndim == 2 else arr, "accel")
     dt = check_dt(dt)
     h = _husid_integral(a, dt)
     if not h[-1] > 0.0:
-        return 0.0
+        return 0.0, 0.0
     h = h / h[-1]
     t = dt * np.arange(h.size)
-    return _crossing(h, t, hi) - _crossing(h, t, lo)
+    return _crossing(h, t, lo), _crossing(h, t, hi)
 
 
 def _crossing(h: np.ndarray, t: np.ndarray, level: float) -> float:

@@ -29,7 +29,13 @@ from capaman_opt.caching import LRU
 from capaman_opt.errors import InputError
 from capaman_opt.model import compiled as compiled_mod
 from capaman_opt.model.dynamics import condition_numbers, inverse_dynamics
-from capaman_opt.model.kinematics import POSE_NAMES, direct_kinematics, ik_height_margin, ik_orientation_height
+from capaman_opt.model.kinematics import (
+    POSE_NAMES,
+    direct_kinematics,
+    ik_height_margin,
+    ik_orientation_height,
+    rotation,
+)
 from capaman_opt.model.params import Load, Payload, Robot
 from capaman_opt.motion import Trajectory
 
@@ -91,6 +97,21 @@ def cone_angle(R: np.ndarray) -> np.ndarray:
     """(N,) spherical-joint cone angle of (N, 3, 3) platform orientations: the angle between
     the rods (base Z) and the platform normal (rad)."""
     return np.arccos(np.clip(R[:, 2, 2], -1.0, 1.0))
+
+
+def pose_rotation(pose: np.ndarray) -> np.ndarray:
+    """(3, 3) the platform rotation R = Rz(theta) Ry(phi) Rx(psi) of a pose (x, y, z, theta, phi, psi)."""
+    th, ph, ps = (float(a) for a in np.asarray(pose, float)[3:6])
+    return np.array(rotation(th, ph, ps), float)
+
+
+def rotation_angle(R: np.ndarray, R0: np.ndarray) -> np.ndarray:
+    """(N,) angle (rad, 0..pi) of the rotation from ``R0`` (3, 3) to each of ``R`` (N, 3, 3): that of
+    R0^T R, as atan2 of its sine (half the norm of the skew part) and cosine ((trace - 1) / 2),
+    exact for small angles too (arccos of the trace alone loses half the digits there)."""
+    m = np.einsum("ji,njk->nik", np.asarray(R0, float), np.asarray(R, float))
+    skew = np.stack([m[:, 2, 1] - m[:, 1, 2], m[:, 0, 2] - m[:, 2, 0], m[:, 1, 0] - m[:, 0, 1]], axis=1)
+    return np.arctan2(0.5 * np.linalg.norm(skew, axis=1), 0.5 * (np.trace(m, axis1=1, axis2=2) - 1.0))
 
 
 @dataclass(frozen=True)

@@ -15,6 +15,13 @@ DEFAULT_LIMITS = Limits.resolved(None)
 #: Bound on the condition number of the 3x3 translation-IK Jacobian d(x, y, z)/d(alpha):
 #: beyond it the motion is too close to the alpha = 90 deg singularity to be trusted.
 IK_COND_MAX = 1e3
+#: The approach to an unreachable span (``feasibility.approach_windows``): the reachable samples next to
+#: it whose IK condition number exceeds this times its value at home. There the IK amplifies the target's
+#: rates at least twice as much as at home in some direction (alpha_dot = J^-1 v), and more on each
+#: sample nearer the fold, where the accelerations (J^-1 (a - Jdot alpha_dot)) grow as the square: the
+#: demand there is the fold's, not the record's. On problems/quake_oak_out_of_reach.toml it leaves out
+#: 20 samples (0.024 s) each side of the span, where the torque rises from 2 to 147 N m.
+APPROACH_COND_RATIO = 2.0
 #: IK residual that counts as converged (m): the exported table's DK equals the target to this.
 IK_TOL = 1e-10
 #: Relative tolerance of the scale bisections: the result L* is feasible and

@@ -15,22 +15,56 @@ pose) is an unreachable span (``verdict.Span``), reported once, first, with how 
 target is from the nearest reachable position (:func:`_nearest_reach`) and on which axis.
 Those samples are not evaluated: every limit (the dynamic ones above all, whose rates
 grow without bound at the workspace's fold) is taken over the reachable samples only.
+
+**The approach to a span.** Next to a span the target is reachable, but the IK amplifies its
+rates without bound towards the fold. The *approach window* of a span is the contiguous run of
+reachable samples next to it (before it: the approach; after it: the way back) on which the
+IK condition number exceeds :data:`~capaman_opt.quake.defaults.APPROACH_COND_RATIO` times its
+value at home (:func:`approach_windows`). The dynamic limits (``limits.DYNAMIC``) are taken over
+the *demand* samples only (reachable, outside every approach window): that is the record's
+demand, what ``limits.<kind>.peak``, the survey's columns and the motor sizing report; the
+approach's own peaks are kept beside them (``QuakeCheck.approach_checks``). The kinematic
+limits (crank range, stroke, cone, rotation, ...) stay over every reachable sample.
+
+**RMS torque.** Per crank over the record's rows and over its D5-95 window (the Husid curve of
+the target's acceleration, every mapped axis's energy summed: ``intensity.significant_window``),
+each over the demand samples, by the trapezoid rule (``limits.trapezoid_weights``); the continuous
+torque limit is checked on both windows.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import casadi as ca
 import numpy as np
 
 from capaman_opt.errors import InputError
-from capaman_opt.limits import LimitCheck, Limits, evaluation_margins, sample_margins, worst
+from capaman_opt.ground_motion.intensity import significant_window
+from capaman_opt.limits import (
+    DYNAMIC,
+    WINDOWED,
+    LimitCheck,
+    Limits,
+    Margin,
+    evaluation_margins,
+    sample_margins,
+    trapezoid_weights,
+    weighted_rms,
+    worst,
+)
 from capaman_opt.model.kinematics import direct_kinematics
-from capaman_opt.model.model import Evaluation, IKResult, Model
+from capaman_opt.model.model import Evaluation, IKResult, Model, condition_3x3
 from capaman_opt.motion import Trajectory
 from capaman_opt.nlp import Progress
-from capaman_opt.quake.defaults import IK_CHUNK, IK_COND_MAX, IK_RESIDUAL_MAX, IK_TOL, MAX_IK_FAILURES
+from capaman_opt.quake.defaults import (
+    APPROACH_COND_RATIO,
+    IK_CHUNK,
+    IK_COND_MAX,
+    IK_RESIDUAL_MAX,
+    IK_TOL,
+    MAX_IK_FAILURES,
+)
 from capaman_opt.quake.home import wrap
 from capaman_opt.quake.report import parasitic
 from capaman_opt.quake.target import PlatformTarget
@@ -180,6 +214,12 @@ class QuakeCheck:
     ik_cond_max : the IK conditioning bound used.
     attempted : (N,) samples the IK was run on (False after too many IK failures).
     unreachable : the unreachable spans (attempted samples where the IK fails), in time order.
+    approach : (N,) the approach windows of the spans (reachable samples left out of the demand).
+    approach_checks : the dynamic limits on the approach samples only (empty without any).
+    approach_rule : how the windows were found: ``cond_ratio``, ``home_ik_cond``, ``cond_threshold``.
+    torque_rms : per window ("record", "d5_95") the RMS torque of each crank over the demand
+        samples (N m, (3,); NaN where the window has no demand sample).
+    d5_95_s : (start, end) table time of the D5-95 window (None without record rows).
     """
 
     target: PlatformTarget
@@ -196,6 +236,16 @@ class QuakeCheck:
     ik_cond_max: float = IK_COND_MAX
     attempted: np.ndarray | None = None
     unreachable: list[Span] = field(default_factory=list)
+    approach: np.ndarray | None = None
+    approach_checks: list[LimitCheck] = field(default_factory=list)
+    approach_rule: dict = field(default_factory=dict)
+    torque_rms: dict[str, np.ndarray] = field(default_factory=dict)
+    d5_95_s: tuple[float, float] | None = None
+
+    @property
+    def demand(self) -> np.ndarray:
+        """(N,) the samples whose dynamic figures are the record's demand: reachable, outside the approach."""
+        return self.valid & ~self.approach if self.approach is not None else self.valid
 
     @property
     def feasible(self) -> bool:
@@ -345,14 +395,25 @@ def check(
     # reachable: the pose is real and the IK well conditioned; only these are evaluated (every limit)
     valid = posed & (ik.cond <= ik_cond_max)
     spans = _spans(model, target, ik, valid, attempted)
+    cond0 = float(condition_3x3(_home_jacobian(model, target)[None])[0])
+    near = approach_windows(valid, ik.cond, spans, APPROACH_COND_RATIO * cond0)
+    rule = {"cond_ratio": APPROACH_COND_RATIO, "home_ik_cond": cond0, "cond_threshold": APPROACH_COND_RATIO * cond0}
     alpha, ad, add = (np.where(valid[:, None], x, np.nan) for x in (wrapped, ad, add))
     idx = np.flatnonzero(valid)
     ev = None
     checks: list[LimitCheck] = []
     viols: list[Violation] = []
+    approach_checks: list[LimitCheck] = []
+    windows, d5_95 = _rms_windows(target, valid & ~near)
+    rms = {k: np.full(3, np.nan) for k in windows}
     if idx.size:
         ev = model.evaluate(Trajectory(target.t[idx], alpha[idx], ad[idx], add[idx]))
-        margins = evaluation_margins(ev, limits)
+        weights = [w[idx] for w in windows.values()]
+        rms = {k: weighted_rms(ev.tau, w) if w.sum() > 0 else np.full(3, np.nan) for k, w in zip(windows, weights,
+               strict=True)}  # fmt: skip
+        every = evaluation_margins(ev, limits, home_pose=target.home_pose, rms_weights=weights)
+        margins = _only(every, ~near[idx])
+        approach_checks = worst(_only(every, near[idx], dynamic_only=True)) if near.any() else []
         checks = worst(margins)
         for c in checks:
             if not c.ok:
@@ -363,7 +424,51 @@ def check(
     checks += ik_checks
     viols = reach + sorted(viols, key=lambda v: v.check.margin_rel)  # the kinematic verdict first
     par = parasitic(ev, target.home_pose, None if ev is None else target.t_record[idx])
-    return QuakeCheck(target, limits, ik, alpha, ad, add, valid, ev, checks, viols, par, ik_cond_max, attempted, spans)
+    return QuakeCheck(target, limits, ik, alpha, ad, add, valid, ev, checks, viols, par, ik_cond_max, attempted, spans,
+                      near, approach_checks, rule, rms, d5_95)  # fmt: skip
+
+
+def approach_windows(valid: np.ndarray, cond: np.ndarray, spans: list[Span], threshold: float) -> np.ndarray:
+    """(N,) the approach windows of the unreachable ``spans``: each contiguous run of ``valid`` samples whose
+    IK condition ``cond`` exceeds ``threshold`` and that touches a span (ends just before its first sample
+    or starts just after its last)."""
+    near = np.zeros(len(valid), bool)
+    if not spans:
+        return near
+    hot = valid & (cond > threshold)
+    for a, b in runs(hot):
+        if any(b == sp.start - 1 or a == sp.end + 1 for sp in spans):
+            near[a : b + 1] = True
+    return near
+
+
+def _only(margins: list[Margin], keep: np.ndarray, dynamic_only: bool = False) -> list[Margin]:
+    """The margins with the dynamic limits' samples outside ``keep`` left out (their value -inf: never the
+    worst, never exceeded); a dynamic limit with no sample kept is dropped; with ``dynamic_only``, the
+    dynamic limits alone. The RMS torque is already taken over its own windows."""
+    out = []
+    for m in margins:
+        if m.name not in DYNAMIC or m.name in WINDOWED:
+            if not dynamic_only:
+                out.append(m)
+        elif keep.any():
+            out.append(replace(m, value=np.where(keep, m.value, -np.inf)))
+    return out
+
+
+def _rms_windows(target: PlatformTarget, demand: np.ndarray) -> tuple[dict[str, np.ndarray], tuple | None]:
+    """The RMS torque's windows as trapezoid weights on the target's grid: the record's rows, and its
+    D5-95 window, each over the ``demand`` samples; and the D5-95 window's table times (None without a
+    record row)."""
+    rec = np.isfinite(target.t_record)
+    out = {"record": trapezoid_weights(target.t, rec & demand)}
+    if np.count_nonzero(rec) < 2:
+        return {**out, "d5_95": np.zeros(len(target.t))}, None
+    first = int(np.flatnonzero(rec)[0])
+    a, b = significant_window(target.accel[rec], target.dt)
+    t5, t95 = target.t[first] + a, target.t[first] + b
+    inside = rec & (target.t >= t5 - 1e-12) & (target.t <= t95 + 1e-12)
+    return {**out, "d5_95": trapezoid_weights(target.t, inside & demand)}, (float(t5), float(t95))
 
 
 def _crank_rates(
@@ -395,11 +500,16 @@ def _other_branch(model: Model, target: PlatformTarget, ik: IKResult, det: np.nd
     that the table, coming from home, cannot take: after an out-of-reach span Newton may land
     there (e.g. every crank at 110.9 deg instead of home's 69.1 deg, theta 30 deg off).
     """
-    jac0 = np.array(_position(model)(target.home_alpha)[1])
+    jac0 = _home_jacobian(model, target)
     det0 = float(np.linalg.det(jac0))
     if not abs(det0) > 1e-9 * np.linalg.norm(jac0) ** 3:  # a home on the fold itself (allow_singular_home)
         return np.zeros_like(ik.converged)
     return ik.converged & (np.sign(det) != np.sign(det0))
+
+
+def _home_jacobian(model: Model, target: PlatformTarget) -> np.ndarray:
+    """(3, 3) d(x, y, z)/d(alpha) at the target's home crank angles."""
+    return np.array(_position(model)(target.home_alpha)[1])
 
 
 def _home_branch(model: Model, target: PlatformTarget, pos: np.ndarray, ik: IKResult, other: np.ndarray) -> IKResult:

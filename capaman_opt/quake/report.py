@@ -19,8 +19,9 @@ import numpy as np
 from capaman_opt.ground_motion.spectra import compare_displacement
 from capaman_opt.limits import DEG, LimitCheck, Limits
 from capaman_opt.limits import limits_report as limits_report_of
-from capaman_opt.model.model import Evaluation
+from capaman_opt.model.model import Evaluation, pose_rotation, rotation_angle
 from capaman_opt.quake.defaults import IK_TOL
+from capaman_opt.quake.verdict import runs
 
 if TYPE_CHECKING:  # types only: the check imports this module
     from capaman_opt.quake.feasibility import QuakeCheck
@@ -36,30 +37,40 @@ def finite_or_none(x: float) -> float | None:
 
 
 def parasitic(ev: Evaluation | None, home_pose: np.ndarray, t_record: np.ndarray | None = None) -> dict:
-    """Per rotation angle (theta, phi, psi): home value, peak and RMS deviation from home (deg), and when.
+    """Per rotation angle (theta, phi, psi): home value, peak and RMS deviation from home (deg), and when;
+    ``angle_deg``: the same of the whole rotation from home (the angle of R_home^T R, ``model.rotation_angle``:
+    what ``[limits] parasitic_rotation_deg`` bounds).
 
     ``t_record`` : (N,) record time of the evaluation's samples, to say when in record time too.
     """
     out = {}
-    for j, name in enumerate(("theta", "phi", "psi")):
-        home = math.degrees(home_pose[3 + j])
+    devs = {}
+    if ev is not None:
+        devs = {f"{n}_deg": np.degrees(ev.pose[:, 3 + j] - home_pose[3 + j]) for j, n in enumerate(("theta", "phi",
+                                                                                                   "psi"))}  # fmt: skip
+        devs["angle_deg"] = np.degrees(rotation_angle(ev.R, pose_rotation(home_pose)))
+    homes = {f"{n}_deg": math.degrees(home_pose[3 + j]) for j, n in enumerate(("theta", "phi", "psi"))}
+    homes["angle_deg"] = 0.0
+    for key, home in homes.items():
         if ev is None:
-            out[f"{name}_deg"] = {"home": home, "peak": math.nan, "rms": math.nan, "t_s": math.nan}
+            out[key] = {"home": home, "peak": math.nan, "rms": math.nan, "t_s": math.nan}
             continue
-        dev = np.degrees(ev.pose[:, 3 + j] - home_pose[3 + j])
+        dev = devs[key]
         i = int(np.argmax(np.abs(dev)))
         e = {"home": home, "peak": float(abs(dev[i])), "rms": float(np.sqrt(np.mean(dev**2))), "t_s": float(ev.t[i])}
         if t_record is not None:
             e["t_record_s"] = float(t_record[i])
-        out[f"{name}_deg"] = e
+        out[key] = e
     return out
 
 
 def limits_report(qc: QuakeCheck) -> dict[str, dict]:
     """Per limit name: the worst crank's entry (peak, limit, margin, t_s, t_record_s, crank) plus ``per_crank``.
 
-    Limits that are not set are listed with ``checked: false`` and the peak the
-    motion reaches, so the report shows every quantity a limit could bound.
+    The dynamic limits' peaks are the record's demand, away from the unreachable spans (``QuakeCheck.demand``);
+    next to a span, ``approach_peak`` and its times give the approach's own (``feasibility``). Limits that are
+    not set are listed with ``checked: false`` and the peak the motion reaches, so the report shows every
+    quantity a limit could bound.
     """
     idx = np.flatnonzero(qc.valid)
     tr = qc.target.t_record
@@ -68,24 +79,39 @@ def limits_report(qc: QuakeCheck) -> dict[str, dict]:
         i = c.index if c.name in ("ik", "ik_cond") else int(idx[c.index])
         return float(tr[i]) if 0 <= i < len(tr) else math.nan
 
-    out = limits_report_of(qc.checks, t_rec)
+    out = limits_report_of(qc.checks, t_rec, qc.approach_checks)
     if qc.evaluation is not None:
-        out.update({k: v for k, v in unlimited_peaks(qc.evaluation, tr[idx]).items() if k not in out})
+        extra = unlimited_peaks(qc.evaluation, tr[idx], qc.demand[idx])
+        extra["parasitic_rotation"] = {"checked": False, "peak": qc.parasitic["angle_deg"]["peak"], "limit": None,
+                                       "margin": None, "t_s": qc.parasitic["angle_deg"]["t_s"],
+                                       "t_record_s": finite_or_none(qc.parasitic["angle_deg"].get("t_record_s",
+                                                                                                  math.nan)),
+                                       "crank": None, "unit": "deg"}  # fmt: skip
+        rms = np.fmax(qc.torque_rms["record"], qc.torque_rms["d5_95"])
+        if np.isfinite(rms).any():
+            k = int(np.nanargmax(rms))
+            extra["continuous_torque"] = {"checked": False, "peak": float(rms[k]), "limit": None, "margin": None,
+                                          "crank": k + 1, "unit": "N m", "see": "torque_rms"}  # fmt: skip
+        out.update({k: v for k, v in extra.items() if k not in out})
     return out
 
 
-def unlimited_peaks(ev: Evaluation, t_record: np.ndarray) -> dict[str, dict]:
-    """The peak of every quantity a limit could bound, as ``checked: false`` entries."""
+def unlimited_peaks(ev: Evaluation, t_record: np.ndarray, demand: np.ndarray | None = None) -> dict[str, dict]:
+    """The peak of every quantity a limit could bound, as ``checked: false`` entries; the dynamic ones
+    (torque, speed, acceleration) over the ``demand`` samples only (default all), when there is one."""
+    dyn = np.ones(len(ev.t), bool) if demand is None or not np.any(demand) else np.asarray(demand, bool)
     peaks = {
-        "torque": (np.abs(ev.tau), "N m", 1.0),
-        "speed": (np.abs(ev.traj.alpha_dot), "deg/s", DEG),
-        "accel": (np.abs(ev.traj.alpha_ddot), "deg/s^2", DEG),
-        "stroke": (np.abs(ev.s), "m", 1.0),
-        "cone": (ev.cone[:, None], "deg", DEG),
-        "cond": (ev.cond[:, None], "", 1.0),
+        "torque": (np.abs(ev.tau), "N m", 1.0, dyn),
+        "speed": (np.abs(ev.traj.alpha_dot), "deg/s", DEG, dyn),
+        "accel": (np.abs(ev.traj.alpha_ddot), "deg/s^2", DEG, dyn),
+        "stroke": (np.abs(ev.s), "m", 1.0, None),
+        "cone": (ev.cone[:, None], "deg", DEG, None),
+        "cond": (ev.cond[:, None], "", 1.0, None),
     }
     out: dict[str, dict] = {}
-    for name, (v, unit, f) in peaks.items():
+    for name, (v, unit, f, keep) in peaks.items():
+        if keep is not None:
+            v = np.where(keep[:, None], v, -np.inf)
         i, k = np.unravel_index(int(np.argmax(v)), v.shape)
         out[name] = {
             "checked": False,
@@ -127,7 +153,9 @@ def check_report(qc: QuakeCheck) -> dict:
             for v in qc.violations
         ],
         "unreachable": unreachable_report(qc),
+        "approach": approach_report(qc),
         "limits": limits_report(qc),
+        "torque_rms": torque_rms_report(qc),
         "ik": {
             "samples": int(len(tg.t)),
             "converged": int(np.count_nonzero(qc.ik.converged)),
@@ -149,6 +177,48 @@ def check_report(qc: QuakeCheck) -> dict:
             "length_scale": tg.length_scale,
             "peaks_table": tg.peaks(),
         },
+    }
+
+
+def approach_report(qc: QuakeCheck) -> dict:
+    """The approach windows of a check's unreachable spans: the rule and each window.
+
+    ``rule`` in words, ``cond_ratio``, ``home_ik_cond``, ``cond_threshold`` (the IK condition above which a
+    reachable sample next to a span is its approach), ``samples`` left out of the demand, and ``windows``:
+    each contiguous window's ``t_s``, ``t_record_s`` [start, end] and ``samples`` (empty without spans).
+    """
+    t, tr = qc.target.t, qc.target.t_record
+    near = qc.approach if qc.approach is not None else np.zeros(len(t), bool)
+    windows = [{"t_s": [float(t[a]), float(t[b])], "t_record_s": [finite_or_none(tr[a]), finite_or_none(tr[b])],
+                "samples": b - a + 1} for a, b in runs(near)]  # fmt: skip
+    return {
+        "rule": "the reachable samples next to an unreachable span whose IK condition exceeds cond_ratio times "
+        "its value at home; the dynamic limits' peaks leave them out (approach_peak gives theirs)",
+        **qc.approach_rule,
+        "samples": int(np.count_nonzero(near)),
+        "windows": windows,
+    }
+
+
+def torque_rms(qc: QuakeCheck) -> dict[str, list[float | None]]:
+    """Per window ("record", "d5_95"): the RMS torque of each crank (N m; None where not evaluated)."""
+    return {k: [finite_or_none(float(x)) for x in v] for k, v in qc.torque_rms.items()}
+
+
+def torque_rms_report(qc: QuakeCheck) -> dict:
+    """The RMS torque per crank over the record's rows (``record_Nm``) and over its D5-95 window
+    (``d5_95_Nm``), both over the demand samples (away from the unreachable spans and their approach),
+    with the D5-95 window in table and record time (``d5_95_t_s``, ``d5_95_t_record_s``)."""
+    r = torque_rms(qc)
+    w = qc.d5_95_s
+    return {
+        "record_Nm": r.get("record"),
+        "d5_95_Nm": r.get("d5_95"),
+        "d5_95_t_s": list(w) if w is not None else None,
+        "d5_95_t_record_s": [finite_or_none(float(x)) for x in qc.target.record_time(np.array(w))] if w else None,
+        "method": "sqrt of the trapezoid integral of tau^2 over the window's demand samples / their duration; "
+        "D5-95 from the Husid curve of the target's acceleration (every mapped axis)",
+        "unit": "N m",
     }
 
 

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from capaman_opt.limits import DYNAMIC, LimitCheck, Limits, Margin, evaluation_margins, sentence
+from capaman_opt.limits import DYNAMIC, WINDOWED, LimitCheck, Limits, Margin, evaluation_margins, sentence
 from capaman_opt.model.model import Evaluation
 
 #: A violation interval at most this many samples away from an unreachable span is "next to" it.
@@ -157,7 +157,8 @@ def violation(
     spans = runs(mask)
     span, more = when(t, t_record, spans, worst)
     run = next(r for r in spans if r[0] <= worst <= r[1])
-    cause = near_span(run, unreachable or [], t) if c.name in DYNAMIC else ""
+    # an RMS over a window is no peak of the approach, even when its window ends next to a span
+    cause = near_span(run, unreachable or [], t) if c.name in DYNAMIC - WINDOWED else ""
     if cause:
         span += f", {cause}"
     return Violation(c, spans, worst, sentence(c, span, residual_m=residual_m) + more, bool(cause))

@@ -169,9 +169,15 @@ def test_oak_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     assert u["t_s"][0] == pytest.approx(0.9023, abs=1e-3) and u["axis"] == "x"
     assert r["verdict"][0].startswith("target out of reach")
     assert r["crank_table"] is None and not (out / "crank_table.csv").exists()
-    # the torque peaks next to the span are said to come from the approach to it
+    # the torque peaks of the approach to the span are its own, beside the record's demand (issue 21, item 3)
+    (w_in, w_out) = r["approach"]["windows"]
+    assert w_in["t_s"][1] < u["t_s"][0] < u["t_s"][1] < w_out["t_s"][0]
+    torque = r["limits"]["torque"]
+    assert w_in["t_s"][0] <= torque["approach_t_s"] <= w_out["t_s"][1]
+    assert not any(w["t_s"][0] <= torque["t_s"] <= w["t_s"][1] for w in (w_in, w_out))
+    assert torque["approach_peak"] > 10 * torque["peak"]
     tv = [v for v in r["verdict"] if v.startswith("torque of crank")]
-    assert tv and all("out-of-reach span" in v for v in tv)
+    assert all(f"{torque['approach_peak']:.4g} N m" not in v for v in tv)
 
 
 def test_samples_beyond_the_condition_bound_are_a_span_and_not_evaluated(model: Model) -> None:
