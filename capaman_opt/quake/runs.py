@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from capaman_opt.ground_motion.losses import processing_lines
-from capaman_opt.limits import LimitCheck, Limits, checked_summary, evaluation_margins
+from capaman_opt.limits import WINDOWED, LimitCheck, Limits, checked_summary, evaluation_margins
 from capaman_opt.limits import check as check_limits
 from capaman_opt.model.model import Evaluation, Model
 from capaman_opt.nlp import Progress
@@ -288,7 +288,8 @@ class FitRun:
 def ramp_rows_within(ev: Evaluation, limits: Limits, t_record: np.ndarray) -> bool:
     """Every limit holds (within the checks' tolerance) on the rows of ``ev`` with no record time (the ramp)."""
     rows = ~np.isfinite(t_record)
-    return not any(m.exceeded()[rows].any() for m in evaluation_margins(ev, limits))
+    # the RMS torque is a figure of the whole motion, not of the ramp's rows
+    return not any(m.exceeded()[rows].any() for m in evaluation_margins(ev, limits) if m.name not in WINDOWED)
 
 
 def run_fit(

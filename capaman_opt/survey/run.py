@@ -270,8 +270,9 @@ class SurveyResult:
             out.append(f"  {r['set'][:27]:<28}{feas:>9}{ml:>9}"
                        f"{(r.get('binding_limit') or '-'):>13}{_g(r.get('min_time_scale')):>9}"
                        f"{_g(r.get('peak_torque_Nm')):>10}  {(r.get('error') or '')[:70]}")  # fmt: skip
-        for key, label in (("torque_Nm", "motor torque (N m)"), ("speed_degps", "crank speed (deg/s)"),
-                           ("stall_torque_Nm", "stall torque (N m)")):  # fmt: skip
+        labels = (("torque_Nm", "motor torque (N m)"), ("continuous_torque_Nm", "continuous torque (N m)"),
+                  ("speed_degps", "crank speed (deg/s)"), ("stall_torque_Nm", "stall torque (N m)"))  # fmt: skip
+        for key, label in labels:
             e = sz.get(key)
             if e is None:
                 continue

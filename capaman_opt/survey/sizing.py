@@ -12,6 +12,10 @@ How it is computed (exact for the rows' trajectories, no re-check needed):
   function of tau_max. The least tau_max giving a share p is the k-th smallest need,
   k = ceil(p N); when fewer than k sets need only torque (the others fail a kinematic
   limit, or the speed limit as set), no torque gives p: the value is None with the count.
+- The same for the continuous (RMS, thermal) torque rating: a set needs the largest RMS torque of
+  its cranks over the record and over its D5-95 window (``rms_torque_Nm``, ``rms_torque_d5_95_Nm``:
+  what ``continuous_torque_Nm`` bounds), with every other limit holding (``feasible_except_continuous``;
+  the peak torque limit as set, as the peak answer takes the continuous one as set).
 - The same for the speed limit (``feasible_except_speed``, ``peak_speed_degps``), the
   torque limit as set; and, for a motor line |tau|/stall + |w|/no_load <= 1, for the
   stall torque at the problem's no-load speed: a set needs
@@ -64,10 +68,18 @@ def share_feasible(needs: Sequence[float], answered: int, limit: np.ndarray) -> 
     return np.searchsorted(v, np.asarray(limit, float), side="right") / answered
 
 
-def _one(rows: list[dict], flag: str | tuple[str, ...], need: str, unit: str, now: float | None) -> dict:
+def _need(row: dict, cols: tuple[str, ...]) -> float | None:
+    """What a row needs of a limit: the largest of its columns ``cols`` that have a value (None: none has)."""
+    vals = [float(row[c]) for c in cols if row.get(c) is not None]
+    return max(vals) if vals else None
+
+
+def _one(rows: list[dict], flag: str | tuple[str, ...], need: str | tuple[str, ...], unit: str,
+         now: float | None) -> dict:  # fmt: skip
     flags = (flag,) if isinstance(flag, str) else flag
-    cands = [r for r in rows if all(r.get(f) is True for f in flags) and r.get(need) is not None]
-    needs = sorted(float(r[need]) for r in cands)
+    cols = (need,) if isinstance(need, str) else need
+    cands = [r for r in rows if all(r.get(f) is True for f in flags) and _need(r, cols) is not None]
+    needs = sorted(_need(r, cols) for r in cands)
     n = len(rows)
     least, sets, why = {}, {}, {}
     for p in LEVELS:
@@ -83,12 +95,12 @@ def _one(rows: list[dict], flag: str | tuple[str, ...], need: str, unit: str, no
     out = {
         "unit": unit,
         "limit_now": now,
-        "column": need,
+        "column": ";".join(cols),
         "candidates": len(needs),
         "least": least,
         "sets_needed": sets,
         "needs": needs,
-        "sets": [r["set"] for r in sorted(cands, key=lambda r: float(r[need]))],
+        "sets": [r["set"] for r in sorted(cands, key=lambda r: _need(r, cols))],
     }
     if why:
         out["reason"] = why
@@ -107,8 +119,9 @@ def motor_sizing(rows: Sequence[dict], limits: Limits, length_scale: float | Non
     ok = [r for r in rows if r.get("status") == "ok"]
     out: dict = {
         "method": (
-            "per checked set, the peak |tau| (|crank speed|) at the given scales is the torque (speed) it needs "
-            "when every other limit holds; the least limit for a share p of the N checked sets is the "
+            "per checked set, the peak |tau| (|crank speed|; the largest RMS torque over the record and its D5-95 "
+            "window) at the given scales is the torque (speed; continuous torque) it needs when every other limit "
+            "holds; the least limit for a share p of the N checked sets is the "
             "ceil(p N)-th smallest need (none when fewer sets can be made feasible by that limit alone)"
         ),
         "length_scale": length_scale,
@@ -118,6 +131,8 @@ def motor_sizing(rows: Sequence[dict], limits: Limits, length_scale: float | Non
         "feasible_now": sum(r.get("feasible") is True for r in ok),
         "feasible_any_motor": sum(r.get("feasible_any_motor") is True for r in ok),
         "torque_Nm": _one(ok, "feasible_except_torque", "peak_torque_Nm", "N m", limits.torque),
+        "continuous_torque_Nm": _one(ok, "feasible_except_continuous", ("rms_torque_Nm", "rms_torque_d5_95_Nm"), "N m",
+                                     limits.continuous_torque),  # fmt: skip
         "speed_degps": _one(
             ok,
             "feasible_except_speed",

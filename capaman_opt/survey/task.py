@@ -44,7 +44,7 @@ from capaman_opt.quake.similitude import Similitude
 from capaman_opt.survey.sets import AXES, RecordSet, RunSpec, base_row, event_station
 
 _COLUMNS_BY_AXIS = [(q, u) for q, u in (("a", "mps2"), ("v", "mps"), ("d", "m"))]
-_MOTOR = ("torque", "speed", "torque_speed")
+_MOTOR = ("torque", "speed", "torque_speed", "continuous_torque")
 
 
 @dataclass
@@ -229,7 +229,12 @@ def _search_figures(job: _SurveyJob, rep: dict, motion: Any, home: HomeChoice) -
 
 
 def _motor_figures(run: CheckRun, limits: Any) -> dict:
-    """Peaks at the given scales and which limits hold without the motor's (sizing, see ``survey.sizing``)."""
+    """Peaks at the given scales and which limits hold without the motor's (sizing, see ``survey.sizing``).
+
+    The peaks are the record's demand: over the samples away from the unreachable spans and their
+    approach (``QuakeCheck.demand``), given whenever the IK ran over the whole record; the RMS torques
+    per crank over the record and its D5-95 window (``QuakeCheck.torque_rms``).
+    """
     qc = run.check
     out: dict[str, Any] = {}
     whole = qc.evaluation is not None and bool(qc.valid.all())
@@ -238,21 +243,33 @@ def _motor_figures(run: CheckRun, limits: Any) -> dict:
         return whole and all(c.ok for c in qc.checks if c.name not in without)
 
     out["feasible_except_torque"] = holds(("torque",))
+    out["feasible_except_continuous"] = holds(("continuous_torque",))
     out["feasible_except_speed"] = holds(("speed",))
     out["feasible_any_motor"] = holds(_MOTOR)
     line = limits.stall_torque is not None and limits.no_load_speed is not None
     out["feasible_except_line"] = holds(("torque_speed",)) if line else None
-    if not whole:
+    attempted = qc.attempted is None or bool(qc.attempted.all())
+    if qc.evaluation is None or not attempted:
         return out
     ev = qc.evaluation
-    tau, w = np.abs(ev.tau), np.abs(ev.traj.alpha_dot)
-    out["peak_torque_Nm"] = float(np.max(tau))
-    out["peak_speed_degps"] = float(np.max(w)) / DEG
+    keep = qc.demand[qc.valid]
+    if keep.any():
+        tau, w = np.abs(ev.tau[keep]), np.abs(ev.traj.alpha_dot[keep])
+        out["peak_torque_Nm"] = float(np.max(tau))
+        out["peak_speed_degps"] = float(np.max(w)) / DEG
+        if line:
+            u = w / limits.no_load_speed
+            # |tau| <= stall (1 - |w| / no_load) at every sample: the least stall torque, at this no-load speed
+            out["stall_torque_needed_Nm"] = float(np.max(tau / (1.0 - u))) if np.all(u < 1.0) else None
     out["peak_stroke_m"] = float(np.max(np.abs(ev.s)))
-    if line:
-        u = w / limits.no_load_speed
-        # |tau| <= stall (1 - |w| / no_load) at every sample: the least stall torque, at this no-load speed
-        out["stall_torque_needed_Nm"] = float(np.max(tau / (1.0 - u))) if np.all(u < 1.0) else None
+    out["peak_rotation_deg"] = _fin(qc.parasitic["angle_deg"]["peak"])
+    for win, suffix in (("record", ""), ("d5_95", "_d5_95")):
+        rms = qc.torque_rms.get(win, np.full(3, np.nan))
+        for k in range(3):
+            out[f"rms_torque{k + 1}{suffix}_Nm"] = _fin(rms[k])
+        out[f"rms_torque{suffix}_Nm"] = _fin(np.nanmax(rms)) if np.isfinite(rms).any() else None
+    if not keep.all():  # the approach to an unreachable span: its own peak, not the record's demand
+        out["approach_peak_torque_Nm"] = float(np.max(np.abs(ev.tau[~keep])))
     return out
 
 
