@@ -15,7 +15,7 @@ from capaman_opt.timing.coefficients import feasible, jerk_and_torque_rate, max_
 from capaman_opt.timing.paths import CrankPath
 from capaman_opt.timing.schedules import PathSchedule, Schedule
 
-GEOMETRIC = ("crank_range", "stroke", "cone", "dk_margin", "cond")
+GEOMETRIC = ("crank_range", "stroke", "cone", "parasitic_rotation", "dk_margin", "cond")
 
 
 def _static_evaluation(model: Model, alpha: np.ndarray, t: np.ndarray) -> Evaluation:

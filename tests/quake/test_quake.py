@@ -236,8 +236,11 @@ def test_cli_report_contract(cli_run: tuple[int, Path]) -> None:
     analytic = (Z_HOME - alpha_min_reach()) / abs(A_G)
     assert r["max_length_scale"] == pytest.approx(analytic, rel=2e-3)
     assert r["min_time_scale"] > 0
-    assert set(r["parasitic_rotation"]) == {"theta_deg", "phi_deg", "psi_deg"}
+    assert set(r["parasitic_rotation"]) == {"theta_deg", "phi_deg", "psi_deg", "angle_deg"}
     assert {"peak", "rms"} <= set(r["parasitic_rotation"]["theta_deg"])
+    # a vertical motion turns the platform about z only: the rotation from home is theta's
+    assert r["parasitic_rotation"]["angle_deg"]["peak"] == pytest.approx(r["parasitic_rotation"]["theta_deg"]["peak"])
+    assert r["approach"]["windows"] == [] and len(r["torque_rms"]["record_Nm"]) == 3
     assert r["processing"]["settings"]["bandpass_hz"] is None
     assert r["similitude"]["time_scale"] == pytest.approx(math.sqrt(0.1))
     assert r["home"]["alpha_deg"] == pytest.approx([HOME_DEG] * 3)
