@@ -258,3 +258,51 @@ def test_parasitic_rotation_limit_binds_or_not(model: Model, tilted, factor: flo
         assert broken[0].sentence.startswith(f"platform rotation from home exceeds {factor * ref:.4g} deg")
     r = q.check_report(qk)["limits"]["parasitic_rotation"]
     assert r["checked"] and r["ok"] == (factor > 1) and r["peak"] == pytest.approx(c.peak)
+
+
+def test_the_length_scale_search_stops_at_the_rotation_limit(model: Model) -> None:
+    """``parasitic_rotation_deg`` binds a scale search like any limit: the largest feasible L has its rotation
+    (closed-form DK of its cranks) within the bound, the first infeasible one beyond it."""
+    from testdata import RECORDS
+
+    from capaman_opt.io.records import read_record
+    from capaman_opt.quake.similitude import Similitude
+
+    motion = q.prepare(read_record(RECORDS / "RSN6_IMPVALL.I_I-ELC180.AT2"), ["x"], window_s=(1.0, 4.0))
+    home = q.resolve_home(motion, model, q.DEFAULT_LIMITS, None)
+    bound = 2.0  # deg
+    lim = replace(q.DEFAULT_LIMITS, parasitic_rotation=math.radians(bound), torque=None, speed=None)
+    s = q.max_length_scale(motion, model, lim, home, tol=1e-2)
+    assert s.value is not None and s.infeasible_at is not None
+    assert s.binding.startswith("platform rotation from home exceeds 2 deg")
+
+    def rotation_at(L: float) -> float:
+        qc = q.check(q.to_platform(motion, Similitude(L), home, ramp=False), model, lim)
+        assert qc.valid.all()
+        return float(reference_rotation_deg(qc.alpha, home.alpha).max())
+
+    assert rotation_at(s.value) <= bound * (1 + 1e-3) < rotation_at(s.infeasible_at)
+
+
+def test_survey_columns_are_the_demand_away_from_the_edge(out_of_reach, thermal) -> None:
+    from types import SimpleNamespace
+
+    from capaman_opt.survey.task import _motor_figures
+
+    tg, qc = out_of_reach
+    a = int(np.flatnonzero(qc.approach)[0])
+    keep = np.zeros(len(tg.t), bool)
+    keep[:a] = True  # the samples before the approach: the clipped record's
+    row = _motor_figures(SimpleNamespace(check=qc), LIMITS)
+    idx = np.flatnonzero(qc.valid)
+    tau = np.abs(qc.evaluation.tau)
+    assert row["peak_torque_Nm"] == np.max(tau[keep[idx]])
+    assert row["approach_peak_torque_Nm"] == np.max(tau[qc.approach[idx]]) > row["peak_torque_Nm"]
+    assert row["feasible_except_torque"] is False  # out of reach: no motor makes it feasible
+    _, qt = thermal
+    row = _motor_figures(SimpleNamespace(check=qt), LIMITS)
+    for k in range(3):
+        assert row[f"rms_torque{k + 1}_Nm"] == qt.torque_rms["record"][k]
+        assert row[f"rms_torque{k + 1}_d5_95_Nm"] == qt.torque_rms["d5_95"][k]
+    assert row["rms_torque_Nm"] == max(qt.torque_rms["record"]) and "approach_peak_torque_Nm" not in row
+    assert row["peak_rotation_deg"] == qt.parasitic["angle_deg"]["peak"]
