@@ -91,7 +91,8 @@ def limits_report(qc: QuakeCheck) -> dict[str, dict]:
         if np.isfinite(rms).any():
             k = int(np.nanargmax(rms))
             extra["continuous_torque"] = {"checked": False, "peak": float(rms[k]), "limit": None, "margin": None,
-                                          "crank": k + 1, "unit": "N m", "see": "torque_rms"}  # fmt: skip
+                                          "t_s": None, "t_record_s": None, "crank": k + 1, "unit": "N m",
+                                          "window": "the larger of torque_rms record_Nm and d5_95_Nm"}  # fmt: skip
         out.update({k: v for k, v in extra.items() if k not in out})
     return out
 

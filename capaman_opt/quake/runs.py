@@ -379,6 +379,17 @@ def _limit_rows(r: dict) -> list[str]:
     return out
 
 
+def _approach_lines(r: dict) -> list[str]:
+    """The approach to the unreachable spans, left out of the peaks above, with its own peaks (none without)."""
+    ap = r.get("approach") or {}
+    if not ap.get("samples"):
+        return []
+    peaks = [f"{name} up to {_fmt(e['approach_peak'], e['unit'])} (t = {_fmt(e['approach_t_s'])} s)"
+             for name, e in r["limits"].items() if e.get("approach_peak") is not None]  # fmt: skip
+    return [f"  approach to the out-of-reach spans ({ap['samples']} samples where the IK condition exceeds "
+            f"{_fmt(ap['cond_threshold'])}, left out of the peaks above)" + (f": {', '.join(peaks)}" if peaks else "")]
+
+
 def check_lines(name: str, r: dict, d: Path, checked: str | None = None) -> list[str]:
     """The lines ``quake check`` prints of its report ``r`` (written into ``d``)."""
     sim, h, p = r["similitude"], r["home"], r["parasitic_rotation"]
@@ -392,6 +403,7 @@ def check_lines(name: str, r: dict, d: Path, checked: str | None = None) -> list
         *(f"  - {v}" for v in r["verdict"]),
         *([f"  checked: {checked}"] if checked is not None else []),
         *_limit_rows(r),
+        *_approach_lines(r),
         "  parasitic rotation (from home): "
         + "; ".join(f"{k[:-4]} peak {_fmt(v['peak'], 'deg')}, RMS {_fmt(v['rms'], 'deg')}" for k, v in p.items()),
         *processing_lines(r),

@@ -163,6 +163,7 @@ def test_oak_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     text = capsys.readouterr().out
     assert "out of reach" in text
     assert "checked: " in text and "torque" in text.split("checked: ")[1]
+    assert "approach to the out-of-reach spans (" in text and "left out of the peaks above" in text
     r = json.loads((out / "report.json").read_text())
     assert r["unreachable"], r["verdict"]
     u = r["unreachable"][0]
