@@ -5,7 +5,8 @@ All in SI from an acceleration series in m/s^2 sampled every ``dt`` s:
 - Arias intensity ``Ia = pi / (2 g) * integral a(t)^2 dt`` (m/s);
 - significant duration ``D_lo-hi``: the time between the instants at which the Husid curve
   (the cumulative Arias intensity, normalised to 1 at the end) reaches ``lo`` and ``hi``
-  (D5-75, D5-95; s), the crossings interpolated linearly between samples;
+  (D5-75, D5-95; s), the crossings interpolated linearly between samples (``significant_window``
+  gives the two instants: the window of strong shaking);
 - cumulative absolute velocity ``CAV = integral |a(t)| dt`` (m/s).
 
 The integrals are the trapezoid rule over the samples, as PEER computes them for its flatfile
