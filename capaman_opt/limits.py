@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -48,6 +48,9 @@ class Limits:
     cond_max : bound on the condition number of the 6x6 force system (force-singularity guard).
     torque_rate : |d tau_k / dt| bound (N m/s).
     jerk : |d^3 alpha_k / dt^3| bound (rad/s^3).
+    feedback_reserve : fraction (0 <= r < 1) of the torque and speed limits (and of the motor
+        line's stall torque and no-load speed) that a planned table leaves free for the drives'
+        feedback; ``planned`` gives the bounds a planner uses. Not a bound itself.
     defaulted : the fields whose value the package filled in (reported with
         ``"source": "default"``); the others were given (``"source": "problem"``).
     """
@@ -65,6 +68,7 @@ class Limits:
     cond_max: float | None = 1e4
     torque_rate: float | None = None
     jerk: float | None = None
+    feedback_reserve: float = 0.0
     defaulted: frozenset = field(default=frozenset(), compare=False)
 
     def __post_init__(self) -> None:
@@ -79,6 +83,12 @@ class Limits:
                     table="limits",
                     key=FILE_KEYS[name][0],
                 )
+        if not (math.isfinite(self.feedback_reserve) and 0.0 <= self.feedback_reserve < 1.0):
+            raise InputError(
+                f"expected a fraction of the torque and speed limits, 0 <= r < 1, got {self.feedback_reserve}",
+                table="limits",
+                key=RESERVE_KEY,
+            )
         if (self.stall_torque is None) != (self.no_load_speed is None):
             raise InputError(
                 "the torque-speed line needs both stall_torque_Nm and no_load_speed_degps",
@@ -103,8 +113,9 @@ class Limits:
 
     @property
     def given(self) -> frozenset:
-        """The fields set by a problem (not filled in by the package)."""
-        return frozenset(n for n, v in self.bounds().items() if v is not None) - self.defaulted
+        """The fields set by a problem (not filled in by the package), the reserve among them when set."""
+        bounds = frozenset(n for n, v in self.bounds().items() if v is not None) - self.defaulted
+        return bounds | {"feedback_reserve"} if self.feedback_reserve else bounds
 
     @classmethod
     def resolved(cls, given: dict | Limits | None) -> Limits:
@@ -120,17 +131,44 @@ class Limits:
         Limits with every ``DEFAULTS`` field the input leaves unset filled in, and marked as
         defaulted (reported with ``"source": "default"``).
         """
+        reserve = 0.0
         if given is None:
             set_: dict[str, float] = {}
         elif isinstance(given, Limits):
-            set_ = {n: getattr(given, n) for n in given.given}
+            set_ = {n: getattr(given, n) for n in given.given if n != "feedback_reserve"}
+            reserve = given.feedback_reserve
         else:
             by_key = {k: n for n, (k, _f) in FILE_KEYS.items()}
             parsed = cls.from_file_dict(given)
-            set_ = {by_key[k]: getattr(parsed, by_key[k]) for k, v in given.items() if v is not None}
+            set_ = {by_key[k]: getattr(parsed, by_key[k]) for k, v in given.items() if v is not None and k in by_key}
+            reserve = parsed.feedback_reserve
         fill = {k: v for k, v in DEFAULTS.items() if k not in set_}
         # every field named: dk_margin and cond_max have dataclass defaults, DEFAULTS is their one source
-        return cls(**{**dict.fromkeys(FILE_KEYS), **fill, **set_}, defaulted=frozenset(fill))
+        return cls(
+            **{**dict.fromkeys(FILE_KEYS), **fill, **set_}, feedback_reserve=reserve, defaulted=frozenset(fill)
+        )
+
+    def planned(self) -> Limits:
+        """The bounds a planner uses: torque, speed, stall torque and no-load speed times
+        (1 - ``feedback_reserve``), the rest as they are; the reserve itself is spent (0).
+
+        A table planned within these leaves the reserve of each limit to the drives' loop,
+        which ``playback`` reports as used (``feedback_reserve`` of playback.json).
+        """
+        if self.feedback_reserve == 0.0:
+            return self
+        keep = 1.0 - self.feedback_reserve
+        scaled = {n: getattr(self, n) * keep for n in RESERVED if getattr(self, n) is not None}
+        return replace(self, **scaled, feedback_reserve=0.0)
+
+    def reserve_record(self) -> dict:
+        """``{"fraction", "planned"}``: the reserve and the bounds a planner used in its place (problem-file
+        keys), for a result record; {} without a reserve."""
+        if not self.feedback_reserve:
+            return {}
+        keys = {FILE_KEYS[n][0] for n in RESERVED}
+        planned = {k: v for k, v in self.planned().to_file_dict().items() if k in keys}
+        return {"fraction": self.feedback_reserve, "planned": planned}
 
     def to_file_dict(self, given_only: bool = False) -> dict:
         """The limits as problem-file keys (user units), omitting those not set (and, with
@@ -140,12 +178,14 @@ class Limits:
             if v is not None and not (given_only and name in self.defaulted):
                 key, factor = FILE_KEYS[name]
                 out[key] = float(f"{v / factor:.15g}")  # 30 deg, not 29.999999999999996
+        if self.feedback_reserve:
+            out[RESERVE_KEY] = self.feedback_reserve
         return out
 
     def summary(self) -> str:
         """The bounds in force, for a screen summary: "torque_Nm 2 (default), stroke_m 0.04, ..."."""
         by_key = {k: n for n, (k, _f) in FILE_KEYS.items()}
-        words = [f"{k} {v:g}" + (" (default)" if by_key[k] in self.defaulted else "")
+        words = [f"{k} {v:g}" + (" (default)" if by_key.get(k) in self.defaulted else "")
                  for k, v in self.to_file_dict().items()]  # fmt: skip
         return ", ".join(words) or "nothing"
 
@@ -155,6 +195,9 @@ class Limits:
         kw = {}
         by_key = {k: (name, f) for name, (k, f) in FILE_KEYS.items()}
         for key, v in d.items():
+            if key == RESERVE_KEY:
+                kw["feedback_reserve"] = 0.0 if v is None else float(v)
+                continue
             name, factor = by_key[key]
             kw[name] = None if v is None else float(v) * factor
         return cls(**kw)
@@ -176,6 +219,10 @@ FILE_KEYS: dict[str, tuple[str, float]] = {
     "torque_rate": ("torque_rate_Nmps", 1.0),
     "jerk": ("jerk_degps3", DEG),
 }
+
+#: The problem-file key of ``Limits.feedback_reserve``, and the fields it scales.
+RESERVE_KEY = "feedback_reserve"
+RESERVED = ("torque", "speed", "stall_torque", "no_load_speed")
 
 #: The package's default limits (SI), the one policy of every verb: a problem's ``[limits]``
 #: sets the keys it gives, these stand for the rest (reported with ``"source": "default"``;

@@ -66,12 +66,22 @@ def figures(res: timing.TimingResult, limits: Any, label: str) -> dict[str, Call
             "phase_plane.png": lambda: timing_plots.phase_figure(res, f"{label}: phase plane")}  # fmt: skip
 
 
+def reserved(problem: problem_file.Problem) -> dict:
+    """The record's ``feedback_reserve`` (and its screen line) when the problem keeps one; {} otherwise."""
+    rec = problem.limits.reserve_record()
+    if rec:
+        planned = ", ".join(f"{k} {v:.4g}" for k, v in rec["planned"].items())
+        print(f"{problem.name}: planned within {planned} (feedback_reserve {rec['fraction']:g})")
+    return {"feedback_reserve": rec} if rec else {}
+
+
 def run(args: argparse.Namespace) -> int:
     """Parse -> solve -> print -> write; returns the exit code (raises for exit 3)."""
     problem = problem_file.load(Path(args.problem))
     if excitation_problem.is_excitation(problem):
         return run_excitation(args, problem)
     tp, tr = from_problem(problem)
+    reserve = reserved(problem)
     line = ProgressLine(sys.stderr)
     try:
         res = timing.solve(tp, tr, progress=line)
@@ -86,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
         label = f"{name}: {res.objective}" + ("" if res.optimal else " (NOT OPTIMAL)")
         rate = problem.export.rate_hz
         ev = tp.model.evaluate(res.sample_rate(rate))
-        rec = res.to_record(problem.to_dict(), rate, ev.traj.n) | {"versions": export.versions()}
+        rec = res.to_record(problem.to_dict(), rate, ev.traj.n) | reserve | {"versions": export.versions()}
         from capaman_opt.plots.timing import DPI  # matplotlib loads only when there is something to draw
 
         with result_dir(d) as staged:  # the table, its record and the figures: one result
@@ -112,7 +122,8 @@ def run_excitation(args: argparse.Namespace, problem: problem_file.Problem) -> i
     from capaman_opt.playback.excitation import optimise_excitation
 
     spec = excitation_problem.read_spec(problem)
-    limits = problem.limits
+    limits = problem.limits.planned()  # the feedback reserve is kept free of the plan
+    reserve = reserved(problem)
     model = Model(problem.robot, problem.payload, problem.load)
     rate = problem.export.rate_hz
     res = optimise_excitation(model, limits, spec, rate)
@@ -120,7 +131,7 @@ def run_excitation(args: argparse.Namespace, problem: problem_file.Problem) -> i
     print(f"{name}: limits on the dense resampling ({res.evaluation.traj.n} samples):")
     print("\n".join(limit_table(res.checks)))
     d = out_dir(args.out, name)
-    rec = res.to_dict(spec, rate, problem.to_dict()) | {"versions": export.versions()}
+    rec = res.to_dict(spec, rate, problem.to_dict()) | reserve | {"versions": export.versions()}
     with result_dir(d) as staged:  # the table and its record: one result
         export.write_csv(staged / "crank_table.csv", export.trajectory_columns(res.evaluation))
         export.write_json(staged / "crank_table.json", rec)

@@ -17,7 +17,7 @@ import numpy as np
 
 from capaman_opt.errors import InputError
 from capaman_opt.io.problem_file import Problem, Section
-from capaman_opt.limits import FILE_KEYS, Limits
+from capaman_opt.limits import FILE_KEYS, RESERVE_KEY, Limits
 from capaman_opt.playback.drives import DEFAULT_OMEGA_EPS, Drive, Friction, PlaybackSettings
 
 PLAYBACK_KEYS = (
@@ -192,5 +192,5 @@ def _recorded(rec: Path) -> dict | None:
         d.get("limits"),  # a table of problem-file keys (an output's own "limits", keyed by limit name, is not)
         problem.get("limits") if isinstance(problem, dict) else None,  # the problem as parsed
     )
-    keys = {k for k, _f in FILE_KEYS.values()}
+    keys = {k for k, _f in FILE_KEYS.values()} | {RESERVE_KEY}
     return next((c for c in candidates if isinstance(c, dict) and c and set(c) <= keys), None)

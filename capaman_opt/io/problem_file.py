@@ -22,7 +22,7 @@ import numpy as np
 
 from capaman_opt.errors import InputError, suggest
 from capaman_opt.io.crank_table import read_crank_table
-from capaman_opt.limits import FILE_KEYS, Limits
+from capaman_opt.limits import FILE_KEYS, RESERVE_KEY, Limits
 from capaman_opt.model.params import Load, Payload, Robot
 from capaman_opt.motion import Cubic, MotionLaw, Quintic, Sine, Table
 
@@ -382,11 +382,13 @@ def parse_limits(sec: Section) -> Limits:
     range, stroke, torque, speed and the structural limits) stand for the rest, marked as
     defaults so that every report says where each bound came from (``Limits.resolved``).
     """
-    sec.expect(k for k, _ in FILE_KEYS.values())
+    sec.expect([*(k for k, _ in FILE_KEYS.values()), RESERVE_KEY])
     d = {}
     for _name, (key, _f) in FILE_KEYS.items():
         if key in sec:
             d[key] = sec.number(key, positive=not key.startswith("alpha_"))
+    if RESERVE_KEY in sec:
+        d[RESERVE_KEY] = sec.number(RESERVE_KEY, nonnegative=True)
     sec.finish()
     if d.get("alpha_min_deg", -math.inf) >= d.get("alpha_max_deg", math.inf):
         raise sec.error(

@@ -308,6 +308,11 @@ def read(opts: Options, problem: Problem | None = None) -> QuakeJob:
     q.check_axes(kw["axes"], opts, records)
     kw["processing"] = processing_settings(problem)
     if problem is not None:
+        if problem.limits.feedback_reserve:
+            raise problem.source.error(
+                "limits", "feedback_reserve", "a quake check judges the record against the full limits; the "
+                "feedback reserve is for the tables optimise plans (remove the key here)",
+            )  # fmt: skip
         limits, source = problem.limits, "problem" if problem.limits.given else "default"
         model = Model(problem.robot, problem.payload, problem.load)
         name, export_rate, as_dict = problem.name, problem.export.rate_hz, problem.to_dict()

@@ -178,7 +178,7 @@ def from_problem(problem: Any, model: Model | None = None) -> tuple[TimingProble
     sv = _solver(problem)
     spacing = {"grid_points": tm["grid_points"], "samples_per_segment": tm["samples_per_segment"]}
     tr = _placed(problem, lambda: Transcription(**spacing, **sv))
-    limits = problem.limits
+    limits = problem.limits.planned()  # the feedback reserve is kept free of the plan
     if model is None:
         model = Model(problem.robot, problem.payload, problem.load)
     obj = _placed(problem, lambda: Objective(kind, wt, wq))

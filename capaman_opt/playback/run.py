@@ -27,6 +27,7 @@ from capaman_opt.nlp import Progress
 from capaman_opt.playback.drives import Gains, PlaybackSettings, plant_parameters
 from capaman_opt.playback.linear import LinearLoop, closed_loop
 from capaman_opt.playback.loop import LoopParams, LoopRecord, run_loop, servo_loop
+from capaman_opt.playback.reserve import reserve_use, reserve_words
 from capaman_opt.quake.fit.settings import FitSettings
 
 NO_LIMIT = 1e30  # N m: "no saturation" inside the loop Function
@@ -90,6 +91,7 @@ class PlaybackResult:
     t_record : (N,) record time at the ticks for earthquake tables (NaN on the return ramp).
     table_check : agreement of the table's angles with its own acceleration column.
     warnings : findings that do not fail the playback (e.g. a table whose columns disagree).
+    reserve : how much of the limits' feedback reserve the loop used (``playback.reserve``).
     """
 
     status: str
@@ -112,6 +114,7 @@ class PlaybackResult:
     t_record: np.ndarray | None = None
     table_check: dict = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
+    reserve: dict | None = None
 
     @property
     def ok(self) -> bool:
@@ -156,6 +159,8 @@ class PlaybackResult:
             "within_limits": all(c.ok for c in self.checks),
             "table_check": self.table_check, "stats": self.stats, "problem": problem,
         }  # fmt: skip
+        if self.reserve is not None:
+            out["feedback_reserve"] = self.reserve
         if self.quake is not None:
             out["quake"] = self.quake
         if other is not None:
@@ -176,6 +181,8 @@ class PlaybackResult:
                 f"{m['saturated_s']:.4g} s"
             )
         out.append(f"  checked: {checked_summary(self.checks)}")
+        if self.reserve is not None:
+            out.append("  " + reserve_words(self.reserve))
         for ax, f in (self.quake or {}).get("axes", {}).items():
             sr = f["spectrum_ratio"]
             out.append(f"  {ax}: PGA ratio {f['pga_ratio']:.4f}, correlation {f['correlation']:.5f}, Sa ratio "
@@ -298,7 +305,8 @@ def play(
         error=error, pose_error=pose_err, gains=s.gains, linear=s.linear, checks=checks, metrics=metrics,
         quake=quake_fidelity(table, tt, played, st) if table.is_quake else None, stats=stats, torque_limit=s.limit,
         settings=st, t_record=_record_time(table, tt) if table.is_quake else None, table_check=tcheck,
-        warnings=warnings,
+        warnings=warnings, reserve=reserve_use(limits, s.limit, rec.u, tau_table[:n] if st.feedforward else None,
+                                               rec.alpha_dot, ref_n.alpha_dot),
     )  # fmt: skip
 
 
