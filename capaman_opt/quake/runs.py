@@ -367,12 +367,13 @@ def _margin_words(rel: float | None) -> str:
 
 def _limit_rows(r: dict) -> list[str]:
     """The check's table of limits: peak, limit, margin and when, the violated ones marked."""
-    out = [f"  {'limit':<13}{'crank':>6}{'peak':>14}{'limit':>14}{'margin':>13}{'t (s)':>10}{'record t (s)':>14}"]
+    w = max([13, *(len(n) + 1 for n, e in r["limits"].items() if e.get("checked"))])  # the names' column
+    out = [f"  {'limit':<{w}}{'crank':>6}{'peak':>14}{'limit':>14}{'margin':>13}{'t (s)':>10}{'record t (s)':>14}"]
     for name, e in r["limits"].items():
         if not e.get("checked"):
             continue
         out.append(
-            f"  {name:<13}{e['crank'] if e['crank'] else '-':>6}{_fmt(e['peak'], e['unit']):>14}"
+            f"  {name:<{w}}{e['crank'] if e['crank'] else '-':>6}{_fmt(e['peak'], e['unit']):>14}"
             f"{_fmt(e['limit'], e['unit']):>14}{_margin_words(e.get('margin_rel')):>13}{_fmt(e['t_s']):>10}"
             f"{_fmt(e['t_record_s']):>14}{'' if e['ok'] else '  VIOLATED'}"
         )

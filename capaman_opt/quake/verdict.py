@@ -155,7 +155,8 @@ def violation(
     mask = mask.copy()
     mask[worst] = True
     spans = runs(mask)
-    span, more = when(t, t_record, spans, worst)
+    # an RMS is of its whole window: say the window's record times, not its first sample's
+    span, more = when(t, t_record, spans, worst, record_span=c.name in WINDOWED)
     run = next(r for r in spans if r[0] <= worst <= r[1])
     # an RMS over a window is no peak of the approach, even when its window ends next to a span
     cause = near_span(run, unreachable or [], t) if c.name in DYNAMIC - WINDOWED else ""
