@@ -201,16 +201,11 @@ def approach_report(qc: QuakeCheck) -> dict:
     }
 
 
-def torque_rms(qc: QuakeCheck) -> dict[str, list[float | None]]:
-    """Per window ("record", "d5_95"): the RMS torque of each crank (N m; None where not evaluated)."""
-    return {k: [finite_or_none(float(x)) for x in v] for k, v in qc.torque_rms.items()}
-
-
 def torque_rms_report(qc: QuakeCheck) -> dict:
     """The RMS torque per crank over the record's rows (``record_Nm``) and over its D5-95 window
     (``d5_95_Nm``), both over the demand samples (away from the unreachable spans and their approach),
     with the D5-95 window in table and record time (``d5_95_t_s``, ``d5_95_t_record_s``)."""
-    r = torque_rms(qc)
+    r = {k: [finite_or_none(float(x)) for x in v] for k, v in qc.torque_rms.items()}
     w = qc.d5_95_s
     return {
         "record_Nm": r.get("record"),
