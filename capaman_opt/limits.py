@@ -8,8 +8,9 @@
   whose bound is set and whose values are given (torque, speed, acceleration, motor
   line, torque rate, jerk, crank range, stroke, cone, platform rotation from home, RMS
   torque over a window, DK margin, force-system condition, IK residual and IK condition).
-  Everything else is built on it: ``check`` (the worst sample of each limit and crank, as ``LimitCheck``), ``within``
-  (a per-sample verdict), the quake masks and spans, the timing checks.
+  Everything else is built on it: ``check`` (the worst sample of each limit and crank,
+  as ``LimitCheck``), ``within`` (a per-sample verdict), the quake masks and spans, the
+  timing checks.
 - ``torque_bound`` is the torque a crank may give at a speed (torque limit and motor
   line), the one definition the phase-plane feasibility uses.
 - ``sentence`` is the one sentence builder for a broken limit.
