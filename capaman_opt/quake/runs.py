@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from capaman_opt.ground_motion.losses import processing_lines
-from capaman_opt.limits import LimitCheck, Limits, checked_summary, evaluation_margins
+from capaman_opt.limits import WINDOWED, LimitCheck, Limits, checked_summary, evaluation_margins
 from capaman_opt.limits import check as check_limits
 from capaman_opt.model.model import Evaluation, Model
 from capaman_opt.nlp import Progress
@@ -288,7 +288,8 @@ class FitRun:
 def ramp_rows_within(ev: Evaluation, limits: Limits, t_record: np.ndarray) -> bool:
     """Every limit holds (within the checks' tolerance) on the rows of ``ev`` with no record time (the ramp)."""
     rows = ~np.isfinite(t_record)
-    return not any(m.exceeded()[rows].any() for m in evaluation_margins(ev, limits))
+    # the RMS torque is a figure of the whole motion, not of the ramp's rows
+    return not any(m.exceeded()[rows].any() for m in evaluation_margins(ev, limits) if m.name not in WINDOWED)
 
 
 def run_fit(
@@ -366,16 +367,28 @@ def _margin_words(rel: float | None) -> str:
 
 def _limit_rows(r: dict) -> list[str]:
     """The check's table of limits: peak, limit, margin and when, the violated ones marked."""
-    out = [f"  {'limit':<13}{'crank':>6}{'peak':>14}{'limit':>14}{'margin':>13}{'t (s)':>10}{'record t (s)':>14}"]
+    w = max([13, *(len(n) + 1 for n, e in r["limits"].items() if e.get("checked"))])  # the names' column
+    out = [f"  {'limit':<{w}}{'crank':>6}{'peak':>14}{'limit':>14}{'margin':>13}{'t (s)':>10}{'record t (s)':>14}"]
     for name, e in r["limits"].items():
         if not e.get("checked"):
             continue
         out.append(
-            f"  {name:<13}{e['crank'] if e['crank'] else '-':>6}{_fmt(e['peak'], e['unit']):>14}"
+            f"  {name:<{w}}{e['crank'] if e['crank'] else '-':>6}{_fmt(e['peak'], e['unit']):>14}"
             f"{_fmt(e['limit'], e['unit']):>14}{_margin_words(e.get('margin_rel')):>13}{_fmt(e['t_s']):>10}"
             f"{_fmt(e['t_record_s']):>14}{'' if e['ok'] else '  VIOLATED'}"
         )
     return out
+
+
+def _approach_lines(r: dict) -> list[str]:
+    """The approach to the unreachable spans, left out of the peaks above, with its own peaks (none without)."""
+    ap = r.get("approach") or {}
+    if not ap.get("samples"):
+        return []
+    peaks = [f"{name} up to {_fmt(e['approach_peak'], e['unit'])} (t = {_fmt(e['approach_t_s'])} s)"
+             for name, e in r["limits"].items() if e.get("approach_peak") is not None]  # fmt: skip
+    return [f"  approach to the out-of-reach spans ({ap['samples']} samples where the IK condition exceeds "
+            f"{_fmt(ap['cond_threshold'])}, left out of the peaks above)" + (f": {', '.join(peaks)}" if peaks else "")]
 
 
 def check_lines(name: str, r: dict, d: Path, checked: str | None = None) -> list[str]:
@@ -391,6 +404,7 @@ def check_lines(name: str, r: dict, d: Path, checked: str | None = None) -> list
         *(f"  - {v}" for v in r["verdict"]),
         *([f"  checked: {checked}"] if checked is not None else []),
         *_limit_rows(r),
+        *_approach_lines(r),
         "  parasitic rotation (from home): "
         + "; ".join(f"{k[:-4]} peak {_fmt(v['peak'], 'deg')}, RMS {_fmt(v['rms'], 'deg')}" for k, v in p.items()),
         *processing_lines(r),
