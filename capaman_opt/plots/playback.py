@@ -58,25 +58,14 @@ def playback_figure(res: PlaybackResult, title: str = "") -> Figure:
     quake = res.quake is not None and bool(res.quake.get("axes"))
     n = 4 if quake else 3
     fig, axs = plt.subplots(n, 1, figsize=(10, 2.6 * n + 0.6), sharex=True, constrained_layout=True)
-    t = res.t
-    tail = res.tail if res.tail is not None and res.tail.ticks else None
-    tt = t[-1] + res.settings.servo_period_s * np.arange(1, tail.ticks + 1) if tail is not None else t[:0]
-    end = res.reference.alpha[-1]
+    tk, err, u, played, ref = _with_tail(res)
     for k in range(3):
-        axs[0].plot(np.concatenate([t, tt]), np.degrees(np.concatenate([res.reference.alpha[:, k],
-                    np.full(tt.size, end[k])])), color="0.6", lw=2.4, ls=STYLES[k],
-                    label=f"alpha{k + 1} reference")  # fmt: skip
-        played = res.record.alpha[:, k] if tail is None else np.concatenate([res.record.alpha[:, k], tail.alpha[:, k]])
-        err = res.error[:, k] if tail is None else np.concatenate([res.error[:, k], end[k] - tail.alpha[:, k]])
-        u = res.record.u[:, k] if tail is None else np.concatenate([res.record.u[:, k], tail.u[:, k]])
-        tk = np.concatenate([t, tt])
-        axs[0].plot(tk, np.degrees(played), color=COLORS[k], lw=1.0, ls=STYLES[k], label=f"alpha{k + 1} played")
-        axs[1].plot(tk, np.degrees(err), color=COLORS[k], lw=1.0, ls=STYLES[k], label=f"err{k + 1}")
-        axs[2].plot(tk, u, color=COLORS[k], lw=1.0, ls=STYLES[k], label=f"tau_cmd{k + 1}")
-    if tail is not None:
-        for i, ax in enumerate(axs[:3]):
-            ax.axvspan(t[-1], tt[-1], color="0.85", alpha=0.5, lw=0,
-                       label=f"past the table's end ({res.settling['time_s']:.3g} s to settle)" if i == 1 else None)
+        axs[0].plot(tk, np.degrees(ref[:, k]), color="0.6", lw=2.4, ls=STYLES[k], label=f"alpha{k + 1} reference")
+        axs[0].plot(tk, np.degrees(played[:, k]), color=COLORS[k], lw=1.0, ls=STYLES[k], label=f"alpha{k + 1} played")
+        axs[1].plot(tk, np.degrees(err[:, k]), color=COLORS[k], lw=1.0, ls=STYLES[k], label=f"err{k + 1}")
+        axs[2].plot(tk, u[:, k], color=COLORS[k], lw=1.0, ls=STYLES[k], label=f"tau_cmd{k + 1}")
+    for i, ax in enumerate(axs[:3]):
+        _tail_span(ax, res, label=i == 1)
     _decorate(axs[0], "(a) crank angles: reference (grey) and played", "alpha (deg)")
     m = res.metrics
     _decorate(axs[1], f"(b) tracking error alpha_ref - alpha: peak {m['peak_error_deg']:.3g} deg, "
@@ -90,6 +79,26 @@ def playback_figure(res: PlaybackResult, title: str = "") -> Figure:
     if title:
         fig.suptitle(title, fontsize=11)
     return fig
+
+
+def _with_tail(res: PlaybackResult) -> tuple[np.ndarray, ...]:
+    """(t, error, command, played angle, reference) over the table and the settling tail past its end (the
+    table's last angle held)."""
+    tail = res.tail if res.tail is not None and res.tail.ticks else None
+    if tail is None:
+        return res.t, res.error, res.record.u, res.record.alpha, res.reference.alpha
+    tt = res.t[-1] + res.settings.servo_period_s * np.arange(1, tail.ticks + 1)
+    end = np.repeat(res.reference.alpha[-1:], tail.ticks, axis=0)
+    return (np.concatenate([res.t, tt]), np.vstack([res.error, end - tail.alpha]), np.vstack([res.record.u, tail.u]),
+            np.vstack([res.record.alpha, tail.alpha]), np.vstack([res.reference.alpha, end]))  # fmt: skip
+
+
+def _tail_span(ax: Axes, res: PlaybackResult, label: bool) -> None:
+    """Shade the settling time past the table's end."""
+    if res.tail is not None and res.tail.ticks:
+        t0 = res.t[-1]
+        ax.axvspan(t0, t0 + res.tail.ticks * res.settings.servo_period_s, color="0.85", alpha=0.5, lw=0,
+                   label=f"past the table's end ({res.settling['time_s']:.3g} s to settle)" if label else None)
 
 
 def _accel_panel(ax: Axes, res: PlaybackResult) -> None:
@@ -116,11 +125,12 @@ def feedforward_figure(with_ff: PlaybackResult, without_ff: PlaybackResult, titl
     for col, res in enumerate((with_ff, without_ff)):
         m = res.metrics
         word = "with" if res.settings.feedforward else "without"
+        tk, err, u, _, _ = _with_tail(res)
         for k in range(3):
-            axs[0, col].plot(res.t, np.degrees(res.error[:, k]), color=COLORS[k], lw=0.8, ls=STYLES[k],
-                             label=f"err{k + 1}")  # fmt: skip
-            axs[1, col].plot(res.t, res.record.u[:, k], color=COLORS[k], lw=0.8, ls=STYLES[k],
-                             label=f"tau_cmd{k + 1}")  # fmt: skip
+            axs[0, col].plot(tk, np.degrees(err[:, k]), color=COLORS[k], lw=0.8, ls=STYLES[k], label=f"err{k + 1}")
+            axs[1, col].plot(tk, u[:, k], color=COLORS[k], lw=0.8, ls=STYLES[k], label=f"tau_cmd{k + 1}")
+        for i in range(2):
+            _tail_span(axs[i, col], res, label=i == 0)
         _decorate(axs[0, col], f"{word} feed-forward: peak error {m['peak_error_deg']:.3g} deg, "
                   f"RMS {m['rms_error_deg']:.3g} deg", "error (deg)")  # fmt: skip
         _limits(axs[1, col], res)
