@@ -8,8 +8,12 @@ period, default 60), ``starts`` (default 3), ``max_iter`` (IPOPT iterations per 
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from capaman_opt.io.problem_file import Problem
-from capaman_opt.playback.excitation import ExcitationSpec
+
+if TYPE_CHECKING:  # the excitation module pulls in scipy.signal (half a second): loaded only for an excitation
+    from capaman_opt.playback.excitation import ExcitationSpec
 
 EXCITATION_KEYS = ("period_s", "harmonics", "periods", "grid_points", "starts", "max_iter", "seed")
 
@@ -22,6 +26,8 @@ def is_excitation(problem: Problem) -> bool:
 
 def read_spec(problem: Problem) -> ExcitationSpec:
     """The ``[excitation]`` settings (defaults for what is absent). Errors name file, line and key."""
+    from capaman_opt.playback.excitation import ExcitationSpec
+
     ob = problem.section("objective")
     ob.expect(("kind",))
     for name in ("path", "timing", "motion"):

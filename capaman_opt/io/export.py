@@ -160,18 +160,22 @@ def write_bytes(path: Path, data: bytes) -> None:
 def save_figure(path: Path, draw: Callable[[], Any], dpi: float = 110) -> None:
     """Render the matplotlib figure made by ``draw()`` to PNG atomically (``plots.png_bytes``: the one PNG
     writer), then close it (a pyplot figure; a bare ``Figure`` has nothing to close)."""
+    import sys
+
     import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     from capaman_opt.plots import png_bytes
 
     fig = draw()
     try:
         write_bytes(path, png_bytes(fig, dpi))
     finally:
-        plt.close(fig)
+        # Only a pyplot figure needs closing, and pyplot is then loaded: importing it for a bare
+        # Figure would cost a quarter of a second of start-up.
+        plt = sys.modules.get("matplotlib.pyplot")
+        if plt is not None:
+            plt.close(fig)
 
 
 def versions() -> dict[str, str]:
