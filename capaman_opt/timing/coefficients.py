@@ -188,11 +188,30 @@ def least_feasible_duration(model: Model, schedule, limits: Limits) -> float | N
     g = model.torques(tr.alpha, np.zeros_like(tr.alpha), np.zeros_like(tr.alpha))
     d = tau - g
 
+    s_lo, s_hi = 1e-8, 1e8  # the stretches searched (s outside: None)
+    if limits.stall_torque is None:
+        # Every bound is then linear in s or in sqrt(s): the largest feasible s per sample in closed form.
+        with np.errstate(divide="ignore", invalid="ignore"):
+            caps = [np.full(1, np.inf)]
+            if limits.torque is not None:
+                if np.any(np.abs(g) > limits.torque):
+                    return None  # the static torque alone breaks the limit
+                caps.append(np.where(d != 0, (limits.torque - np.sign(d) * g) / np.abs(d), np.inf))
+            if limits.speed is not None:
+                caps.append((limits.speed / np.abs(tr.alpha_dot)) ** 2)
+            if limits.accel is not None:
+                caps.append(limits.accel / np.abs(tr.alpha_ddot))
+        lo = float(min(np.min(c) for c in caps))
+        if not s_lo <= lo <= s_hi:
+            return None
+        return schedule.duration / math.sqrt(lo)
+
     def ok(s: float) -> bool:
         values = {"tau": g + d * s, "alpha_dot": tr.alpha_dot * math.sqrt(s), "alpha_ddot": tr.alpha_ddot * s}
         return bool(np.all(within(limits, t, **values)))
 
-    grid = np.logspace(-8, 8, 161)
+    # The motor line (its bound falls with the speed, ~sqrt(s)): a scan, then bisection.
+    grid = np.logspace(math.log10(s_lo), math.log10(s_hi), 161)
     j = next((k for k, s in enumerate(grid) if not ok(s)), None)  # the first stretch that fails ends the scan
     if j is None or j == 0:
         return None

@@ -132,8 +132,7 @@ def _initial(r: _Run) -> Any:
         if dmin is not None:
             label += " stretched to its least feasible duration"
     sched, start = m.initial(duration)
-    ev, checks = r.dense(sched)
-    r.initial = Initial(label, sched, ev, checks, pb.objective.value(ev))
+    r.initial = Initial(label, sched, lambda: r.dense(sched), pb.objective)
     return start
 
 
@@ -250,15 +249,19 @@ def _solver_words(sol: Solution) -> str:
 
 
 def _phase(r: _Run, sched) -> PhasePlane | None:
-    """The phase plane of a timing on a crank-space path (None for per-crank times)."""
+    """The phase plane of a timing on a crank-space path (None for per-crank times), computed when a
+    figure first reads it."""
     path = r.m.path
     if path is None:
         return None
-    sig = np.union1d(np.linspace(0.0, 1.0, 801), path.waypoint_sigma)
-    coef = path_coefficients(r.pb.model, path, sig, rates=False)
-    ini = r.initial
-    b_max = max_feasible_b(coef, r.pb.limits, iters=30)  # to 1e-9 relative: a figure's curve
-    return PhasePlane(
-        sig, sched.b_of_sigma(sig), ini.schedule.b_of_sigma(sig) if ini else np.full_like(sig, np.nan),
-        b_max, path.waypoint_sigma, path.note,
-    )  # fmt: skip
+    model, limits, ini = r.pb.model, r.pb.limits, r.initial
+
+    def make() -> dict:
+        sig = np.union1d(np.linspace(0.0, 1.0, 801), path.waypoint_sigma)
+        coef = path_coefficients(model, path, sig, rates=False)
+        b_max = max_feasible_b(coef, limits, iters=30)  # to 1e-9 relative: a figure's curve
+        return {"sigma": sig, "b": sched.b_of_sigma(sig),
+                "b_initial": ini.schedule.b_of_sigma(sig) if ini else np.full_like(sig, np.nan), "b_max": b_max,
+                "waypoint_sigma": path.waypoint_sigma, "note": path.note}  # fmt: skip
+
+    return PhasePlane(make)

@@ -203,12 +203,23 @@ class PathMethod:
 
     # ------------------------------------------------------------ the method protocol
     def reasons(self) -> list[str]:
-        """Geometry and static torque; then points where no (a, b) meets the limits."""
+        """Geometry and static torque; then points where no (a, b) meets the limits (not when every
+        solve goes through the pass: its empty set finds them, and ``solve`` words them then)."""
         pb = self.problem
         geo = check_geometry(pb.model, pb.path, pb.limits)
         self.prepare()
         reasons = geo + static_words(pb.model, pb.path, pb.limits)
-        return reasons or mvc_words(pb.path, self.coef, self.sig_p, pb.limits, self.pts.at_stop)
+        if reasons or self._pass_only():
+            return reasons
+        return self._mvc_words()
+
+    def _mvc_words(self) -> list[str]:
+        pb = self.problem
+        return mvc_words(pb.path, self.coef, self.sig_p, pb.limits, self.pts.at_stop)
+
+    def _pass_only(self) -> bool:
+        """Every solve of this problem goes through the pass: least time (no IPOPT start to protect)."""
+        return self.problem.objective.kind == "min_time" and path_pass.applies(self.pass_grid(), "min_time", self.tr)
 
     def precheck_stats(self) -> dict:
         return {"grid_points": self.tr.grid_points}
@@ -237,6 +248,10 @@ class PathMethod:
                 else path_pass.min_peak(pg, dur, start[0], phase, progress)
             )  # fmt: skip
             if sol is not None:
+                if not sol.success and self._pass_only():
+                    # No timing: where no (a, b) meets the limits at all says more than the empty set does.
+                    words = self._mvc_words()
+                    sol = dataclasses.replace(sol, words=words) if words else sol
                 return sol
         b0, x_start, *warm = start
         if self._screens(kind):

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import enum
+import functools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -136,29 +138,58 @@ class Transcription:
         return ipopt_options(self.max_iter, self.tol, dict(self.ipopt))
 
 
-@dataclass
 class Initial:
     """The timing the optimum is compared with (the paper's cubic law on the same path).
 
-    Attributes
+    Its dense evaluation is made when it is first asked for (a report or a figure), not by the
+    solve: a least-time solve that nobody compares spends nothing on it.
+
+    Parameters
     ----------
     label : words for plots and reports.
     schedule : the timing (``sample(t) -> Trajectory``, ``duration``).
-    evaluation : dense evaluation.
-    checks : limit checks on it.
-    objective_value : the problem's objective evaluated on it.
+    dense : makes (evaluation, checks) of the schedule: its dense evaluation and limit checks.
+    objective : the problem's objective (``Objective.value`` of the evaluation).
+
+    Attributes
+    ----------
+    evaluation : dense evaluation; ``checks``: limit checks on it; ``objective_value``: the
+        problem's objective evaluated on it.
     """
 
-    label: str
-    schedule: Schedule
-    evaluation: Evaluation
-    checks: list[LimitCheck]
-    objective_value: float
+    def __init__(self, label: str, schedule: Schedule, dense: Callable[[], tuple[Evaluation, list[LimitCheck]]],
+                 objective: Objective) -> None:  # fmt: skip
+        self.label, self.schedule = label, schedule
+        self._make, self._objective = dense, objective
+
+    @functools.cached_property
+    def _dense(self) -> tuple[Evaluation, list[LimitCheck]]:
+        return self._make()
+
+    @property
+    def evaluation(self) -> Evaluation:
+        """The dense evaluation (made at the first call)."""
+        return self._dense[0]
+
+    @property
+    def checks(self) -> list[LimitCheck]:
+        """Every limit on the dense evaluation."""
+        return self._dense[1]
+
+    @functools.cached_property
+    def objective_value(self) -> float:
+        """The problem's objective on the dense evaluation."""
+        return self._objective.value(self.evaluation)
 
 
-@dataclass
 class PhasePlane:
-    """Data of the phase plane b(sigma) = sigma_dot^2 (1/s^2), for plots.
+    """Data of the phase plane b(sigma) = sigma_dot^2 (1/s^2), for plots; computed when first read
+    (only a figure reads it: the maximum velocity curve is not free).
+
+    Parameters
+    ----------
+    make : returns the attributes below (``sigma``, ``b``, ``b_initial``, ``b_max``, ``waypoint_sigma``,
+        ``note``) as a dict.
 
     Attributes
     ----------
@@ -171,12 +202,23 @@ class PhasePlane:
     note : how to read sigma on this path (for the figure).
     """
 
-    sigma: np.ndarray
-    b: np.ndarray
-    b_initial: np.ndarray
-    b_max: np.ndarray
-    waypoint_sigma: np.ndarray
-    note: str = ""
+    FIELDS = ("sigma", "b", "b_initial", "b_max", "waypoint_sigma", "note")
+
+    def __init__(self, make: Callable[[], dict[str, Any]]) -> None:
+        self._make = make
+
+    @functools.cached_property
+    def _data(self) -> dict[str, Any]:
+        d = self._make()
+        missing = set(self.FIELDS) - set(d)
+        if missing:
+            raise ValueError(f"phase plane data lacks {sorted(missing)}")
+        return d
+
+    def __getattr__(self, name: str) -> Any:
+        if name in PhasePlane.FIELDS:
+            return self._data[name]
+        raise AttributeError(name)
 
 
 @dataclass
