@@ -14,7 +14,13 @@ speed limit:
    measured in the same run: its setup (constraints, path, algorithm object) and its solve
    (parameterisation and trajectory), and how far its outputs go beyond the torque limit
    on a dense resampling, next to ours;
-3. the targets of the timing work, each beside its anchor measured here: our N = 1000
+3. least time beside TOPP-RA on the paths of ``problems/``, of the tests and of issue 23, at N = 200
+   and N = 1000: the pass with its finish against TOPP-RA's solve on the same grid and rows
+   (``toppra_ref``), each least time and their difference, best of ``REPEATS``; then random
+   problems (``toppra_ref.random_problem``, seeded), the worst of each figure;
+4. ``timing.solve``'s steps (``stats["phases_s"]``) on the issue's path at N = 1000, against the
+   pass's own time, and ``capaman-opt optimise`` of that least-time problem in a fresh process;
+5. the targets of the timing work, each beside its anchor measured here: our N = 1000
    solve against TOPP-RA's, our build + data + solve against TOPP-RA's setup + solve, the
    first solve against a repeat, and ``capaman-opt optimise`` of every shipped timing
    problem, end to end in a fresh process, against the 1.5 s goal.
@@ -246,6 +252,152 @@ def _targets(print_line: Callable[[str], None], keep: dict, topp: dict | None, q
         )
 
 
+# ---------------------------------------------------------------------- least time beside TOPP-RA
+ISSUE_PATH = np.radians([[60, 80, 100], [110, 120, 70]])  # issue 23: speed binds on crank 1
+ISSUE_LIMITS = Limits(torque=1.0, speed=6.0)
+SPLINE = np.radians([[62, 58, 66], [95, 75, 112], [118, 104, 84], [70, 64, 60]])
+
+
+def least_time_cases() -> dict[str, tuple[T.CrankPath, Limits]]:
+    """The least-time problems of the comparison: ``problems/`` (the spline with its torque, speed and
+    acceleration limits only: the others are not the pass's), the tests' and issue 23's."""
+    return {
+        "issue 23 (speed binds)": (T.LinearPath(ISSUE_PATH), ISSUE_LIMITS),
+        "paper's path (time_optimal_vertical)": (T.LinearPath(PATH), Limits(torque=TORQUE, speed=SPEED * DEG)),
+        "spline (spline_all_limits' torque, speed, accel)": (
+            T.SplinePath(SPLINE), Limits(torque=1.2, speed=250 * DEG, accel=4000 * DEG)),
+        "diagonal (tests: speed + accel)": (
+            T.LinearPath(np.radians([[60, 60, 60], [110, 80, 70]])), Limits(speed=200 * DEG, accel=2000 * DEG)),
+        "cranks apart (tests: TOPP-RA)": (
+            T.LinearPath(np.radians([[55, 70, 65], [100, 80, 120]])), Limits(torque=1.2, speed=200 * DEG)),
+    }  # fmt: skip
+
+
+def compare(model: Model, path: T.CrankPath, lim: Limits, n: int, repeats: int) -> dict:
+    """Our least time (pass + finish) and TOPP-RA's on the same grid and rows, each the best of ``repeats``."""
+    from capaman_opt.bench import toppra_ref
+    from capaman_opt.timing import path_pass, reach
+
+    method = T.PathMethod(T.TimingProblem(path, lim, model=model), T.Transcription(grid_points=n))
+    method.prepare()
+    method.initial(1.0)
+    pg = method.pass_grid()
+    path_pass.least_time(pg)  # the sweeps loaded
+    ours, lt = math.inf, None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        lt = path_pass.least_time(pg)
+        ours = min(ours, time.perf_counter() - t0)
+    ref = toppra_ref.Problem(model, path, method.grid.sigma, method.grid.stop, lim, method.tight)
+    theirs, res = math.inf, None
+    for _ in range(repeats):
+        res = ref.solve()
+        theirs = min(theirs, res.solve_s)
+    z = np.zeros(method.grid.n)
+    greedy = reach.reach(reach.stages(lt.fams, method.pts.ip, method.grid.n, pg.node_lb, pg.node_ub)).b
+    t_greedy = T.GridSchedule(path, method.grid, greedy, z, z).duration  # the pass's profile before its finish
+    return {"ours": ours, "theirs": theirs, "T": lt.duration, "T_ref": res.time, "T_greedy": t_greedy,
+            "iterations": lt.iterations, "retries": res.retries, "b": lt.schedule.b, "ref": ref,
+            "res": res}  # fmt: skip
+
+
+def _least_time_table(print_line: Callable[[str], None], model: Model, quick: bool) -> None:
+    print_line("timing: least time, pass + finish vs TOPP-RA 0.6 (seidel) on the same grid, rows and node bounds "
+               f"(capaman_opt.bench.toppra_ref), best of {REPEATS}")  # fmt: skip
+    worst = 0.0
+    for n in (200, 1000):
+        for name, (path, lim) in least_time_cases().items():
+            c = compare(model, path, lim, n, REPEATS)
+            ratio = c["ours"] / c["theirs"]
+            worst = max(worst, ratio)
+            print_line(
+                f"timing: least time N = {n:>4} {name}: capaman_opt {1e3 * c['ours']:.2f} ms "
+                f"({c['iterations']} interior-point iterations) vs TOPP-RA {1e3 * c['theirs']:.2f} ms "
+                f"(ratio {ratio:.2f}, goal <= 1); T = {c['T']:.9f} s vs {c['T_ref']:.9f} s "
+                f"({100 * (c['T'] / c['T_ref'] - 1):+.5f} %)"
+            )
+    print_line(f"timing: least time, worst ratio to TOPP-RA over those paths: {worst:.2f} (goal <= 1)")
+    _random_worst(print_line, model, 40 if quick else 200)
+
+
+def _random_worst(print_line: Callable[[str], None], model: Model, count: int, n: int = 100) -> None:
+    """Random least-time problems (seeded): the worst ratio of solve times, least-time difference, excess."""
+    from capaman_opt.bench import toppra_ref
+
+    rng = np.random.default_rng(23)
+    ratio = gap = excess = (-math.inf, None)
+    done = 0
+    while done < count:
+        path, lim = toppra_ref.random_problem(rng, model)
+        try:
+            c = compare(model, path, lim, n, 3)
+        except Exception:  # noqa: BLE001 - a drawn path out of reach: drawn again (the test counts them)
+            continue
+        r = T.solve(T.TimingProblem(path, lim, model=model), T.Transcription(grid_points=n))
+        over = max((-ch.margin_rel for ch in r.checks if ch.name in ("torque", "speed", "accel")), default=-1.0)
+        done += 1
+        ratio = max(ratio, (c["ours"] / c["theirs"], done))
+        gap = max(gap, (abs(c["T"] / c["T_ref"] - 1), done))
+        excess = max(excess, (over, done))
+    print_line(
+        f"timing: {count} random least-time problems (seed 23, N = {n}, 2-6 waypoints, linear and spline): worst "
+        f"time ratio to TOPP-RA {ratio[0]:.2f} (problem {ratio[1]}), worst |least time / TOPP-RA's - 1| "
+        f"{gap[0]:.2e} (problem {gap[1]}), worst dense excess {excess[0]:+.2e} of a limit (problem {excess[1]})"
+    )
+
+
+def _solve_steps(print_line: Callable[[str], None], model: Model) -> None:
+    """``timing.solve`` of the issue's least-time problem at N = 1000, step by step, against the pass alone."""
+    pb = T.TimingProblem(T.LinearPath(ISSUE_PATH), ISSUE_LIMITS, model=model)
+    tr = T.Transcription(grid_points=1000)
+    T.solve(pb, tr)
+    best, res = math.inf, None
+    for _ in range(REPEATS):
+        t0 = time.perf_counter()
+        r = T.solve(pb, tr)
+        wall = time.perf_counter() - t0
+        if wall < best:
+            best, res = wall, r
+    steps = ", ".join(f"{k} {1e3 * v:.1f}" for k, v in res.stats["phases_s"].items())
+    pass_s = res.stats["min_time_solve_s"]
+    print_line(
+        f"timing: timing.solve, issue 23's least time at N = 1000: {1e3 * best:.1f} ms ({steps} ms); the pass "
+        f"{1e3 * pass_s:.1f} ms (ratio {best / pass_s:.2f}, goal <= 3)"
+    )
+    wall = _optimise_wall_toml(ISSUE_TOML, 3)
+    print_line(f"timing: capaman-opt optimise of issue 23's least time at N = 1000 with its figures: {wall:.2f} s "
+               "wall, fresh process (goal <= 1 s)")  # fmt: skip
+
+
+ISSUE_TOML = """name = "issue23_least_time"
+description = "issue 23: (60, 80, 100) -> (110, 120, 70) deg, straight, least time"
+[path]
+waypoints_deg = [[60, 80, 100], [110, 120, 70]]
+shape = "linear"
+[objective]
+kind = "min_time"
+[timing]
+grid_points = 1000
+[limits]
+torque_Nm = 1.0
+speed_degps = 343.77467707849394  # 6 rad/s
+"""
+
+
+def _optimise_wall_toml(text: str, repeats: int) -> float:
+    """Best wall time of ``capaman-opt optimise`` of a problem given as TOML text, in a fresh process (s)."""
+    best = math.inf
+    with tempfile.TemporaryDirectory() as out:
+        problem = Path(out) / "problem.toml"
+        problem.write_text(text)
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            subprocess.run([sys.executable, "-m", "capaman_opt.cli", "optimise", str(problem), "--out", out + "/r"],
+                           check=True, capture_output=True)  # fmt: skip
+            best = min(best, time.perf_counter() - t0)
+    return best
+
+
 def run(print_line: Callable[[str], None] = print, quick: bool = False) -> None:
     """Print the timing benchmark lines (``quick``: IPOPT at 50 and 200 grid intervals only, one optimise run)."""
     model = Model()
@@ -266,5 +418,8 @@ def run(print_line: Callable[[str], None] = print, quick: bool = False) -> None:
         f"torque {o_tau:+.3f} %, speed {o_v:+.3f} % vs the limits"
     )
     topp = _toppra(print_line, model, ours.duration)
+    if topp is not None:
+        _least_time_table(print_line, model, quick)
+    _solve_steps(print_line, model)
     _screening(print_line, 1 if quick else 3)
     _targets(print_line, keep, topp, quick)

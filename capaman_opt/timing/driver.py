@@ -9,6 +9,7 @@ given duration against the least feasible one) -> too short? -> main solve -> de
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 import numpy as np
@@ -81,14 +82,23 @@ class _Run:
 
 
 def run(method: Method, progress: Progress | None = None) -> TimingResult:
-    """Drive a method from the checks to the result (see the module docstring)."""
+    """Drive a method from the checks to the result (see the module docstring).
+
+    ``stats["phases_s"]`` holds the wall time of each step: ``checks`` (geometry, static torque, the
+    grid's path data), ``initial``, ``min_time``, ``main`` (a solve beyond the least time),
+    ``dense`` (the dense check and any tightened solves), ``result`` (binding limits, words).
+    """
     r = _Run(method, progress)
     pb = r.pb
+    clock = _Clock()
     reasons = method.reasons()
+    clock.lap("checks")
     if reasons:
         return _infeasible(reasons, r.kind, stats=method.precheck_stats())
     start = _initial(r)
     r.extra = method.extra()
+    r.extra["phases_s"] = clock.laps
+    clock.lap("initial")
     target = pb.duration or pb.max_duration
     main = None
     if r.kind == "min_time" or (target is not None and timing_limits(pb.limits)):
@@ -101,6 +111,7 @@ def run(method: Method, progress: Progress | None = None) -> TimingResult:
         if too_short is not None:
             return too_short
         main = mt if r.kind == "min_time" else None
+    clock.lap("min_time")
     dur = None
     if main is None:
         dur = (pb.duration, pb.duration) if pb.duration is not None else (
@@ -113,26 +124,56 @@ def run(method: Method, progress: Progress | None = None) -> TimingResult:
                 main = method.solve(r.kind, dur, again, progress, r.kind + " (retry)")
         if not main.success or main.schedule is None:
             return _failed(r, main)
+        clock.lap("main")
     main, ev, checks = _refine(r, main, dur)
+    clock.lap("dense")
     r.extra.update(method.result_stats(main))
     r.extra["tightened"] = {k: v for k, v in method.tight.items() if v != r.tr.tighten}
-    return _finish(r, main, ev, checks)
+    out = _finish(r, main, ev, checks)
+    clock.lap("result")
+    return out
+
+
+class _Clock:
+    """Wall time per step of a drive (s), in ``laps`` (shared with the result's stats)."""
+
+    def __init__(self) -> None:
+        self.t, self.laps = time.perf_counter(), {}
+
+    def lap(self, name: str) -> None:
+        now = time.perf_counter()
+        self.laps[name] = self.laps.get(name, 0.0) + now - self.t
+        self.t = now
 
 
 def _initial(r: _Run) -> Any:
-    """The initial timing (kept for comparison) and the NLP's start from it."""
+    """The initial timing (kept for comparison) and the NLP's start from it.
+
+    Where the method needs no start (``needs_start``: least time through the pass) the initial
+    timing is made only when it is first read, and the start is a function that makes it
+    (called by a method only if it falls back to IPOPT).
+    """
     pb, m = r.pb, r.m
     target = pb.duration or pb.max_duration
-    label = m.initial_label
-    if target is not None:
-        duration = target
-    else:
+
+    def stretched() -> tuple[str, float]:
+        if target is not None:
+            return m.initial_label, target
         dmin = least_feasible_duration(pb.model, m.base_schedule(), pb.limits)
-        duration = dmin if dmin is not None else 1.0
-        if dmin is not None:
-            label += " stretched to its least feasible duration"
+        if dmin is None:
+            return m.initial_label, 1.0
+        return m.initial_label + " stretched to its least feasible duration", dmin
+
+    if not getattr(m, "needs_start", lambda: True)():
+        def make() -> tuple[str, Any]:
+            label, duration = stretched()
+            return label, m.initial(duration)[0]
+
+        r.initial = Initial(make, r.dense, pb.objective)
+        return lambda: m.initial(r.initial.schedule.duration)[1]
+    label, duration = stretched()
     sched, start = m.initial(duration)
-    r.initial = Initial(label, sched, lambda: r.dense(sched), pb.objective)
+    r.initial = Initial(lambda: (label, sched), r.dense, pb.objective)
     return start
 
 

@@ -217,6 +217,11 @@ class PathMethod:
         pb = self.problem
         return mvc_words(pb.path, self.coef, self.sig_p, pb.limits, self.pts.at_stop)
 
+    def needs_start(self) -> bool:
+        """Whether the solves need a start from the initial timing (not least time through the pass;
+        ``solve`` then takes a function that makes the start, called only if it falls back to IPOPT)."""
+        return not self._pass_only()
+
     def _pass_only(self) -> bool:
         """Every solve of this problem goes through the pass: least time (no IPOPT start to protect)."""
         return self.problem.objective.kind == "min_time" and path_pass.applies(self.pass_grid(), "min_time", self.tr)
@@ -253,6 +258,8 @@ class PathMethod:
                     words = self._mvc_words()
                     sol = dataclasses.replace(sol, words=words) if words else sol
                 return sol
+        if callable(start):  # the driver's deferred start (see ``needs_start``): the pass fell back to IPOPT
+            start = start()
         b0, x_start, *warm = start
         if self._screens(kind):
             return self._solve_screened(kind, dur, b0, x_start, warm[0] if warm else None, progress, phase)

@@ -141,30 +141,45 @@ class Transcription:
 class Initial:
     """The timing the optimum is compared with (the paper's cubic law on the same path).
 
-    Its dense evaluation is made when it is first asked for (a report or a figure), not by the
-    solve: a least-time solve that nobody compares spends nothing on it.
+    Made when it is first asked for (a report or a figure), not by the solve, where the solve
+    needs no start from it (least time through the pass): a least-time solve that nobody
+    compares spends nothing on it. Its dense evaluation is made at the first read too.
 
     Parameters
     ----------
-    label : words for plots and reports.
-    schedule : the timing (``sample(t) -> Trajectory``, ``duration``).
-    dense : makes (evaluation, checks) of the schedule: its dense evaluation and limit checks.
+    make : returns (label, schedule): words for plots and reports, and the timing
+        (``sample(t) -> Trajectory``, ``duration``).
+    dense : makes (evaluation, checks) of a schedule: its dense evaluation and limit checks.
     objective : the problem's objective (``Objective.value`` of the evaluation).
 
     Attributes
     ----------
-    evaluation : dense evaluation; ``checks``: limit checks on it; ``objective_value``: the
-        problem's objective evaluated on it.
+    label, schedule : as ``make`` gives them; ``evaluation``: the dense evaluation; ``checks``: limit
+        checks on it; ``objective_value``: the problem's objective evaluated on it.
     """
 
-    def __init__(self, label: str, schedule: Schedule, dense: Callable[[], tuple[Evaluation, list[LimitCheck]]],
+    def __init__(self, make: Callable[[], tuple[str, Schedule]],
+                 dense: Callable[[Schedule], tuple[Evaluation, list[LimitCheck]]],
                  objective: Objective) -> None:  # fmt: skip
-        self.label, self.schedule = label, schedule
-        self._make, self._objective = dense, objective
+        self._make, self._dense_of, self._objective = make, dense, objective
+
+    @functools.cached_property
+    def _made(self) -> tuple[str, Schedule]:
+        return self._make()
+
+    @property
+    def label(self) -> str:
+        """Words for plots and reports."""
+        return self._made[0]
+
+    @property
+    def schedule(self) -> Schedule:
+        """The timing."""
+        return self._made[1]
 
     @functools.cached_property
     def _dense(self) -> tuple[Evaluation, list[LimitCheck]]:
-        return self._make()
+        return self._dense_of(self.schedule)
 
     @property
     def evaluation(self) -> Evaluation:
