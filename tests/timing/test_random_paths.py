@@ -9,9 +9,9 @@ tightened as the solve had it, the torque from ``Model.torques`` of the path's d
 (not the package's path coefficients). On every problem:
 
 - the least time is never above TOPP-RA's (by 1e-9): TOPP-RA's profile is a feasible point of the
-  same problem, so the optimum can only be shorter. (It is shorter by more than 0.01 % on about a
-  third of these problems: TOPP-RA's greedy profile zig-zags where rows add b_i and b_i+1 with one
-  sign, and its LPs lose most of b next to a crank at rest, up to 3.6 % of the time here);
+  same problem, so the optimum can only be shorter. (It is shorter by more than 0.01 % on 687 of
+  these problems, by up to 12.5 %: TOPP-RA's greedy profile zig-zags where rows add b_i and b_i+1
+  with one sign, and its LPs lose most of b next to a crank at rest);
 - the solution keeps TOPP-RA's rows, evaluated here at its b (1e-8 of the limits);
 - the dense check of the result finds no excess beyond 1e-9 of a limit;
 - on every 200th problem, IPOPT on the package's NLP at the same tightening (an independent
