@@ -109,6 +109,9 @@ class CubicMethod:
         T0 = np.full(self.M, duration / self.M)
         return self.schedule(np.tile(T0, 3) if self.problem.per_crank else T0), T0
 
+    def needs_start(self) -> bool:
+        return True  # the segment times' NLP starts from the paper's timing
+
     def extra(self) -> dict:
         return {"segments": self.M, "per_crank": self.problem.per_crank, "samples_per_segment": self.S}
 

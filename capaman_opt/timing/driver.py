@@ -164,7 +164,7 @@ def _initial(r: _Run) -> Any:
             return m.initial_label, 1.0
         return m.initial_label + " stretched to its least feasible duration", dmin
 
-    if not getattr(m, "needs_start", lambda: True)():
+    if not m.needs_start():
         def make() -> tuple[str, Any]:
             label, duration = stretched()
             return label, m.initial(duration)[0]

@@ -144,6 +144,10 @@ class Method(Protocol):
     def initial(self, duration: float) -> tuple[Schedule, Any]:
         """The initial timing at ``duration`` and the NLP's start from it."""
 
+    def needs_start(self) -> bool:
+        """Whether ``solve`` needs the start ``initial`` gives (False: it takes a function that makes it,
+        called only if needed; the driver then makes the initial timing when it is first read)."""
+
     def extra(self) -> dict:
         """Statistics every result of this method carries (grid points, segments, ...)."""
 
