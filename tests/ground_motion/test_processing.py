@@ -238,7 +238,11 @@ def test_response_spectrum_matches_lsim_exactly():
     for period, got in zip(periods, sa, strict=True):
         w = 2 * np.pi / period
         ss = signal.StateSpace([[0, 1], [-w * w, -2 * zeta * w]], [[0], [-1]], [[1, 0]], [[0]])
-        _, u, _ = signal.lsim(ss, acc, t, interp=True)
+        # PEER's rule: below 10 dt the peak is read on a grid of m = ceil(10 dt / T) steps per sample
+        # step, the input linear in between (0.03 s: m = 4; the others keep the record's grid)
+        m = max(1, math.ceil(10 * dt / period - 1e-9))
+        t_fine = dt / m * np.arange((acc.size - 1) * m + 1)
+        _, u, _ = signal.lsim(ss, np.interp(t_fine, t, acc), t_fine, interp=True)
         assert got == pytest.approx(w * w * np.max(np.abs(u)), rel=1e-8), period
 
 
