@@ -180,7 +180,21 @@ def peer_lines(peer: dict[str, dict]) -> list[str]:
     return lines
 
 
+def chain_lines(report: dict) -> list[str]:
+    """Screen lines naming, per axis, the steps that processed the record and whose processing it came with."""
+    lines = []
+    per = report.get("processing", {}).get("per_component", [])
+    for c, st in zip(report.get("records", []), per, strict=False):
+        by = c.get("processed_by")
+        kind = f"as processed by its agency ({by})" if by else "raw record"
+        steps = st.get("steps") or []
+        extra = [x for x in steps if x != "trapezoid integration"]
+        note = "; steps from [processing]" if by and extra else ""
+        lines.append(f"  processing: {c['axis']} {kind}{note}: {', '.join(steps)}")
+    return lines
+
+
 def processing_lines(report: dict) -> list[str]:
-    """The screen summary's processing lines of a check's or fit's report.json: losses, then PEER."""
+    """The screen summary's processing lines of a check's or fit's report.json: the steps, losses, then PEER."""
     p = report.get("processing", {})
-    return loss_lines(p.get("losses", {})) + peer_lines(p.get("peer_displacement", {}))
+    return chain_lines(report) + loss_lines(p.get("losses", {})) + peer_lines(p.get("peer_displacement", {}))

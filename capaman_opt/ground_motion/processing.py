@@ -184,6 +184,24 @@ class ProcessingSettings:
             _check_corners(self.bandpass_hz, dt, lambda m: _bad("bandpass_hz", m))
 
 
+def steps(settings: ProcessingSettings) -> list[str]:
+    """The names of the steps :func:`process` runs with ``settings``, in order (for outputs and the screen)."""
+    out = ["demean"] if settings.demean else []
+    if settings.baseline_order is not None:
+        out.append(f"acceleration baseline (order {settings.baseline_order})")
+    if settings.taper_fraction > 0:
+        out.append(f"cosine taper ({100 * settings.taper_fraction:g} % each end)")
+    if settings.bandpass_hz is not None:
+        lo, hi = settings.bandpass_hz
+        kind = "band-pass" if lo is not None and hi is not None else ("high-pass" if hi is None else "low-pass")
+        band = "-".join(f"{c:g}" for c in (lo, hi) if c is not None)
+        out.append(f"zero-phase Butterworth {kind} {band} Hz (order {settings.filter_order})")
+    out.append("trapezoid integration")
+    if settings.displacement_baseline_order is not None:
+        out.append(f"displacement baseline (order {settings.displacement_baseline_order})")
+    return out
+
+
 def _check_corners(corners: Any, dt: float | None, error: Callable[[str], InputError]) -> tuple[float | None, ...]:
     """Validate ``(low, high)`` corners in Hz; return them as floats/None (``error(message)``: the error to raise)."""
     if not isinstance(corners, tuple | list) or len(corners) != 2:
@@ -447,8 +465,8 @@ class Ground:
         Sample step in s.
     settings : dict
         JSON-friendly record of how the motion was made: ``"processing"`` (the
-        :class:`ProcessingSettings`), ``"record"`` (``dt_s``, ``npts``, the pad used)
-        and, after :func:`scale`, ``"similitude"``.
+        :class:`ProcessingSettings`), ``"steps"`` (:func:`steps`: what ran), ``"record"``
+        (``dt_s``, ``npts``, the pad used) and, after :func:`scale`, ``"similitude"``.
     """
 
     t: FloatArray
@@ -519,7 +537,7 @@ def process(accel: ArrayLike, dt: float, settings: ProcessingSettings | None = N
         vel=vel,
         disp=disp,
         dt=dt,
-        settings={"processing": settings.to_dict(), "record": record},
+        settings={"processing": settings.to_dict(), "steps": steps(settings), "record": record},
     )
 
 

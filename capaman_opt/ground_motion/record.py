@@ -31,6 +31,12 @@ class Record:
         One line naming event/station as found in the header (may be ``""``).
     header : tuple of str
         Raw header lines, line ends removed.
+    processed_by : str
+        Who processed the record before it was read, as its file says (e.g. PEER's header
+        line ``"PEER NGA STRONG MOTION DATABASE RECORD"``, a V2 file's ``"Corrected
+        accelerogram"``, a CSV's ``# processing:`` note); ``""`` for a raw record. An
+        already processed record is kept as its agency processed it by default
+        (``quake.ground.quake_processing``).
 
     Notes
     -----
@@ -45,6 +51,7 @@ class Record:
     units: str
     description: str
     header: tuple[str, ...]
+    processed_by: str = ""
 
     def __post_init__(self) -> None:
         a = np.array(self.accel, dtype=np.float64)  # a copy, so the caller's array stays theirs

@@ -37,7 +37,7 @@ def key(
     """The cache key of ``ground.prepare(records, axes, settings, window_s)``."""
     h = hashlib.sha256(code_key(ground, losses, processing).encode())
     for r in records:
-        h.update(repr((r.source, r.component, r.units, r.dt, r.accel.shape)).encode())
+        h.update(repr((r.source, r.component, r.units, r.dt, r.accel.shape, r.processed_by)).encode())
         h.update(np.ascontiguousarray(r.accel, dtype=float).tobytes())
     h.update(repr((axes, sorted((settings or {}).items()), window_s)).encode())
     return h.hexdigest()

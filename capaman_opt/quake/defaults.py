@@ -24,10 +24,20 @@ L_RANGE = (1e-4, 10.0)  # length scales tried by max_length_scale
 T_RANGE = (1e-3, 100.0)  # time scales tried by min_time_scale
 IK_CHUNK = 256  # samples per Model.inverse call in check()
 MAX_IK_FAILURES = 256  # failed IK samples after which check() stops (each costs a full Newton budget)
-# Processing defaults for the table: the displacement baseline is on (also the package
+# Processing defaults for the table (raw records): the displacement baseline is on (also the package
 # default now), since the displacement drives the crank range and stroke: without it
 # El Centro UP drifts by 0.2 m; with it its correlation with PEER's DT2 is 0.96.
 QUAKE_PROCESSING: dict[str, Any] = {"displacement_baseline_order": 6}
+#: Processing of a record its agency already processed (PEER NGA AT2, CSMIP/CGS V2, a CSV with a
+#: processing note): none but the trapezoid integration the table needs, since the agency filtered and
+#: baseline-corrected it with corners chosen per record. Measured on PEER's download: it reproduces
+#: PEER's own DT2 (correlation >= 0.99999, peak within 0.1 %) where the raw chain gave 0.963 and 0.946
+#: on El Centro #6 140 and UP and removed 9.9 % and 12 % of their PGA. A [processing] key the user
+#: gives switches its step on (e.g. bandpass_hz alone filters and nothing else).
+AGENCY_PROCESSING: dict[str, Any] = {
+    "demean": False, "baseline_order": None, "taper_fraction": 0.0, "bandpass_hz": None,
+    "displacement_baseline_order": None,
+}  # fmt: skip
 DEFAULT_BAND = (0.1, 25.0)  # Hz: the band unless the user sets bandpass_hz (low-pass capped at 0.8 Nyquist)
 #: The IK must reproduce the target displacement to this (m): the "ik" limit's bound.
 IK_RESIDUAL_MAX = 1e-9

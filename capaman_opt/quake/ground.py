@@ -1,7 +1,8 @@
 """Record components -> processed ground motion per translation axis of H (record time).
 
 Each record component is processed in *record* time (``processing.process``; quake
-defaults in :func:`quake_processing`) and mapped to a translation axis of H (x, y or z).
+defaults in :func:`quake_processing`: a record its agency already processed is only
+integrated, a raw one gets the full chain) and mapped to a translation axis of H (x, y or z).
 **No start ramp**: ``process`` integrates from rest, so every processed record starts
 with zero displacement and velocity.
 """
@@ -20,7 +21,7 @@ from capaman_opt.ground_motion.intensity import intensity, set_intensity
 from capaman_opt.ground_motion.losses import component_losses
 from capaman_opt.ground_motion.processing import ProcessingSettings, process
 from capaman_opt.ground_motion.record import Record
-from capaman_opt.quake.defaults import DEFAULT_BAND, QUAKE_PROCESSING
+from capaman_opt.quake.defaults import AGENCY_PROCESSING, DEFAULT_BAND, QUAKE_PROCESSING
 from capaman_opt.quake.target import AXES, axis_peaks
 
 # PEER names its verticals UP, -UP, DWN/DOWN, V, -V and VRT (the "-" is the file name's separator, not a sign)
@@ -39,7 +40,8 @@ class RecordMotion:
     dt : sample step (s).
     axes : mapped axes in column order.
     accel, vel, disp : (n, m) ground acceleration (m/s^2), velocity (m/s), displacement (m).
-    components : per mapped axis: file, component, units, sign, description.
+    components : per mapped axis: file, component, units, sign, description, processed_by (the
+        agency's processing the record came with, ``""`` for a raw record).
     settings : per mapped axis the processing record (``Ground.settings``).
     losses : per mapped axis the peaks before and after processing and what removed them
         (``losses.component_losses``).
@@ -124,20 +126,22 @@ def parse_axes(spec: str | Sequence[str], n_components: int, components: Sequenc
     return out
 
 
-def quake_processing(user: dict | None, dt: float) -> ProcessingSettings:
-    """Processing settings for the table: package defaults, the quake defaults, then the user's.
+def quake_processing(user: dict | None, dt: float, processed: bool = False) -> ProcessingSettings:
+    """Processing settings for the table: the defaults of the record's kind, then the user's.
 
-    Quake defaults: ``displacement_baseline_order = 6`` (PEER NGA practice; the
-    displacement drives the crank range and stroke). Unless the user sets
-    ``bandpass_hz``, the band is 0.1 .. min(25, 0.8 Nyquist) Hz, so a 50 Hz record
-    (Nyquist 25 Hz) keeps a valid low-pass corner.
+    A record its agency already processed (``processed``: ``Record.processed_by`` is set, e.g.
+    PEER NGA AT2, CSMIP/CGS V2) is kept as processed: every step is off but the integration
+    (:data:`~capaman_opt.quake.defaults.AGENCY_PROCESSING`), and a key the user gives switches
+    its step on. A raw record (a CSV without a processing note, another AT2) gets the package
+    defaults and ``displacement_baseline_order = 6`` (PEER NGA practice; the displacement drives
+    the crank range and stroke); unless the user sets ``bandpass_hz``, its band is
+    0.1 .. min(25, 0.8 Nyquist) Hz, so a 50 Hz record (Nyquist 25 Hz) keeps a valid low-pass corner.
     """
-    d = dict(QUAKE_PROCESSING)
+    d = dict(AGENCY_PROCESSING if processed else QUAKE_PROCESSING)
     d.update(user or {})
-    if "bandpass_hz" not in (user or {}):
+    if "bandpass_hz" not in (user or {}) and not processed:
         d["bandpass_hz"] = (DEFAULT_BAND[0], min(DEFAULT_BAND[1], 0.4 / dt))
-    s = ProcessingSettings.from_dict(d)
-    return s
+    return ProcessingSettings.from_dict(d)
 
 
 def prepare(
@@ -153,7 +157,8 @@ def prepare(
     records : the components, in order (e.g. the three of El Centro, or a V2 file's channels).
     axes : one axis (x, y, z) per component, None or '-' to skip; default :func:`default_axes`.
     processing : user processing settings (``ProcessingSettings`` field names); see
-        :func:`quake_processing` for the defaults.
+        :func:`quake_processing` for the defaults, which depend on each record's kind
+        (kept as its agency processed it, or the raw chain).
     window_s : optional (start, end) record time (s) to keep before processing.
 
     Returns
@@ -173,9 +178,9 @@ def prepare(
             )
     i0, n = _window(min(r.n for r, _ in used), dt, window_s)
     t0 = i0 * dt
-    settings = quake_processing(processing, dt)
     acc, vel, disp, info, sets, losses = [], [], [], [], [], []
     for r, a in used:
+        settings = quake_processing(processing, dt, processed=bool(r.processed_by))
         sign = -1.0 if (a == "z" and _DOWN.match(re.split(r"[_\s\[(]", r.component.strip())[0])) else 1.0
         raw = sign * np.asarray(r.accel[i0 : i0 + n], float)
         g = process(raw, dt, settings)
@@ -191,6 +196,7 @@ def prepare(
                 "units": r.units,
                 "sign": sign,
                 "description": r.description,
+                "processed_by": r.processed_by,
                 "dt_s": r.dt,
                 "npts": r.n,
             }

@@ -28,7 +28,11 @@ CSV
     A header row with a ``t_s`` column and one or more acceleration columns
     whose unit is in the name (``accel_g``, ``a_x_mps2``, ``H1_m/s^2``) or
     given as ``units=``. Lines starting with ``#`` before the header row are
-    kept as header text.
+    kept as header text; one of them, ``# processing: <note>``, marks the record
+    as already processed (``Record.processed_by``).
+
+Each reader says whether the file was already processed by an agency (``Record.processed_by``):
+PEER's AT2 headers and every V2 file say so; other AT2 files and CSV files without a note are raw.
 """
 
 

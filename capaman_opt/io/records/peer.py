@@ -229,6 +229,21 @@ def read_at2(path: str | os.PathLike[str], *, units: str | None = None) -> Recor
     return _record_from_peer(txt, units)
 
 
+def _peer_processing(header: tuple[str, ...]) -> str:
+    """PEER's processing note of an AT2 header ('' when the header does not say PEER made the file).
+
+    PEER's files say so on line 1: ``PEER NGA STRONG MOTION DATABASE RECORD`` (NGA-West2: filtered
+    and baseline-corrected by PEER, corners per record), ``PEER STRONG MOTION DATABASE RECORD.
+    PROCESSING BY PACIFIC ENGINEERING.`` (the older database; its line 3 gives the filter points),
+    or ``Orig PEER filename = ...`` (a PEER record scaled by PEER's tool).
+    """
+    first = header[0].strip() if header else ""
+    if not (first.upper().startswith("PEER") or first.upper().startswith("ORIG PEER FILENAME")):
+        return ""
+    corners = next((m.group(0) for ln in header for m in [re.search(r"FILTER POINTS:.*", ln, re.I)] if m), "")
+    return first + (f" ({corners.strip()})" if corners else "")
+
+
 def _record_from_peer(txt: _Text, units: str | None) -> Record:
     s = _parse_peer(txt, units, "acceleration")
     return Record(
@@ -239,6 +254,7 @@ def _record_from_peer(txt: _Text, units: str | None) -> Record:
         units=s.units,
         description=s.description,
         header=s.header,
+        processed_by=_peer_processing(s.header),
     )
 
 

@@ -26,6 +26,11 @@ from capaman_opt.io.records.base import (
 
 # --------------------------------------------------------------------------- CSV
 
+#: A CSV's processing note: a comment line before the header row such as ``# processing: PEER NGA,
+#: filtered 0.1-25 Hz``  or ``# processed by CESMD`` marks the record as already processed.
+_RAW_NOTES = ("none", "raw", "no", "off", "unprocessed")
+_NOTE = re.compile(r"^process(?:ed|ing)\b\s*[:=]?\s*(.*)$", re.I)
+
 
 def _column_unit(col: str) -> tuple[str | None, str | None]:
     """(canonical unit, unknown-kind unit) from a column name like 'accel_g' or 'H1 [m/s^2]'."""
@@ -52,7 +57,9 @@ def read_csv(path: str | os.PathLike[str], *, units: str | None = None) -> list[
     Parameters
     ----------
     path : str or path-like
-        The file: optional ``#`` comment lines, a header row, then numeric rows.
+        The file: optional ``#`` comment lines, a header row, then numeric rows. A comment
+        line ``# processing: <note>`` (or ``# processed by ...``) says the record was
+        already processed: it is kept in ``Record.processed_by`` (``none``/``raw``: not).
     units : str, optional
         Acceleration unit for columns whose name carries none (``accel_g``,
         ``a_x_mps2``, ``acc_cmps2``, ``H1_m/s^2``, ``H1 [g]`` carry one). A
@@ -88,6 +95,9 @@ def _records_from_csv(txt: _Text, units: str | None) -> list[Record]:
     i, cols, t_col, acc_cols, col_units = _csv_header(txt, units)
     header = tuple(lines[: i + 1])
     comments = [ln.strip().lstrip("#").strip() for ln in lines[:i] if ln.strip()]
+    note = next((m.group(1).strip() or "processed (CSV note)" for c in comments for m in [_NOTE.match(c)] if m), "")
+    if note.lower().rstrip(".") in _RAW_NOTES:  # '# processing: none' says the record is raw
+        note = ""
     data, row_lines, resolution = _csv_rows(txt, i, cols, t_col)
     dt = _csv_step(name, data[:, t_col], row_lines, resolution)
     return [
@@ -99,6 +109,7 @@ def _records_from_csv(txt: _Text, units: str | None) -> list[Record]:
             units=col_units[k],
             description=comments[0] if comments else "",
             header=header,
+            processed_by=note,
         )
         for k in acc_cols
     ]

@@ -33,6 +33,9 @@ _V2_DESCRIPTOR = re.compile(
 )
 _V2_BLOCKS = ("accel", "veloc", "displ")
 _V2_KIND = {"accel": "acceleration", "veloc": "velocity", "displ": "displacement"}
+#: A V2 file is the agency's corrected record (filtered, baseline-corrected, with the velocity and
+#: displacement it integrated; the uncorrected V1 has no such blocks and is not read as V2).
+V2_PROCESSING = "CSMIP/CGS V2 corrected record"
 _V2_DESCRIPTOR_FORM = (
     "'<n> points of accel data equally spaced at <dt> sec, in <units>. (<k>f<w>.<d>)'"
 )
@@ -226,7 +229,7 @@ def _si(block: _V2Block) -> np.ndarray:
 def _records_from_v2(txt: _Text) -> list[Record]:
     return [
         Record(_si(ch.blocks["accel"]), ch.blocks["accel"].dt, txt.name, ch.component, ch.blocks["accel"].units,
-               ch.description, ch.header)  # fmt: skip
+               ch.description, ch.header, V2_PROCESSING)  # fmt: skip
         for ch in _parse_v2(txt)
     ]
 
