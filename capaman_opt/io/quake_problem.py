@@ -12,6 +12,7 @@ raise ``InputError`` with table and key as fields; ``Section.locate`` places the
     chosen), ``rate_hz`` (solve rate; default the record's samples), ``record_window_s``
     ([start, end] of record time), ``ik_cond_max`` (1000), ``search`` (true: compute
     max_length_scale and min_time_scale), ``scale_tol`` (1e-3), ``ramp`` (true),
+    ``ramp_max_accel_fraction`` (0.1: the ramp's platform |accel| per axis / the record's PGA there),
     ``allow_singular_home`` (false: a home at, beyond or too near the alpha = 90 deg
     singularity is refused, ``quake.home.singular_home``), and a
     ``[quake.fit]`` sub-table for ``fit`` (the fields of ``FitSettings``;
@@ -43,12 +44,14 @@ from capaman_opt.quake.fit import FitSettings
 from capaman_opt.quake.fit.settings import BOUNDS
 from capaman_opt.quake.ground import parse_axes
 from capaman_opt.quake.home import ALLOW_KEY, singular_home
+from capaman_opt.quake.ramp import MAX_ACCEL_FRACTION
 from capaman_opt.quake.runs import QuakeJob
 from capaman_opt.quake.similitude import Similitude
 
 QUAKE_KEYS = (
     "records", "units", "axes", "length_scale", "time_scale", "amplitude_scale", "home_alpha_deg",
-    "rate_hz", "record_window_s", "ik_cond_max", "search", "scale_tol", "ramp", "fit", "allow_singular_home",
+    "rate_hz", "record_window_s", "ik_cond_max", "search", "scale_tol", "ramp", "ramp_max_accel_fraction", "fit",
+    "allow_singular_home",
 )  # fmt: skip
 _OFF = ("off", "none", "null")
 
@@ -297,6 +300,8 @@ def read(opts: Options, problem: Problem | None = None) -> QuakeJob:
         "rate_hz": q.get("rate_hz", cli_number(opts.rate, "--rate"), "number", positive=True),
         "window": q.window(opts),
         "ramp": True if not q.has("ramp") else q.sec.boolean("ramp"),
+        "ramp_accel_fraction": MAX_ACCEL_FRACTION if not q.has("ramp_max_accel_fraction")
+        else q.sec.number("ramp_max_accel_fraction", positive=True, hi=1.0),
         "ik_cond_max": IK_COND_MAX if not q.has("ik_cond_max") else q.sec.number("ik_cond_max", positive=True),
         "search": (True if not q.has("search") else q.sec.boolean("search")) and not opts.no_search,
         "tol": SCALE_TOL if not q.has("scale_tol") else q.sec.number("scale_tol", positive=True, hi=0.5),

@@ -4,6 +4,7 @@
   dt * time_scale), so every record sample is checked whatever the time scale; a
   solve rate (``rate_hz``) resamples the scaled target instead.
 - **Return ramp.** A brake to rest and a rest-to-rest quintic back to home (``quake.ramp``:
+  jerk-limited, its acceleration within ``ramp_accel_fraction`` of the record's peak per axis;
   it never swings beyond the record's own peak displacement) is appended only when the record
   does not end at rest (|d| > 1e-6 m, |v| > 1e-6 m/s or |a| > 1e-4 m/s^2 on a mapped axis after
   scaling); its rows reproduce no record time (``t_record`` NaN). ``ramp_level`` n > 0 gives
@@ -21,7 +22,7 @@ from capaman_opt.errors import InputError
 from capaman_opt.ground_motion.processing import resample
 from capaman_opt.quake.ground import RecordMotion
 from capaman_opt.quake.home import HomeChoice
-from capaman_opt.quake.ramp import describe
+from capaman_opt.quake.ramp import MAX_ACCEL_FRACTION, describe
 from capaman_opt.quake.ramp import plan as ramp_plan
 from capaman_opt.quake.similitude import Similitude
 from capaman_opt.quake.target import PlatformTarget
@@ -35,6 +36,7 @@ def to_platform(
     rate_hz: float | None = None,
     ramp: bool = True,
     ramp_level: int = 0,
+    ramp_accel_fraction: float = MAX_ACCEL_FRACTION,
 ) -> PlatformTarget:
     """Scale a processed record to table time and put it on the platform about home.
 
@@ -47,6 +49,8 @@ def to_platform(
         (step dt * time_scale).
     ramp : append the return ramp to rest at home when needed (see module notes).
     ramp_level : the ramp's plan (0 the first, n the n-th slower one; ``ramp.plan``).
+    ramp_accel_fraction : bound on the ramp's platform |accel| per axis / the record's peak |accel|
+        on that axis (``ramp.plan``'s ``max_accel_fraction``).
 
     Returns
     -------
@@ -66,7 +70,8 @@ def to_platform(
     dt = float(t[1] - t[0])
     ramp_info: dict[str, Any] = {"added": False}
     if ramp:
-        t, disp, vel, acc, t_record, ramp_info = _with_ramp(t, disp, vel, acc, t_record, T, motion.axes, ramp_level)
+        t, disp, vel, acc, t_record, ramp_info = _with_ramp(t, disp, vel, acc, t_record, T, motion.axes, ramp_level,
+                                                            ramp_accel_fraction)  # fmt: skip
     info = {
         "components": motion.components,
         "processing": motion.settings,
@@ -163,7 +168,7 @@ def _quintic_hermite(s: np.ndarray) -> list[list[np.ndarray]]:
 
 def _with_ramp(
     t: np.ndarray, disp: np.ndarray, vel: np.ndarray, acc: np.ndarray, t_record: np.ndarray, time_scale: float,
-    axes: tuple[str, ...], level: int,
+    axes: tuple[str, ...], level: int, fraction: float = MAX_ACCEL_FRACTION,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:  # fmt: skip
     """The target with the return ramp appended when it does not end at rest, and the ramp's description."""
     d1, v1, a1 = disp[-1], vel[-1], acc[-1]
@@ -172,10 +177,10 @@ def _with_ramp(
     dt = float(t[1] - t[0])
     peaks = np.vstack([np.max(np.abs(x), axis=0) for x in (disp, vel, acc)])
     span = np.vstack([np.min(disp, axis=0), np.max(disp, axis=0)])
-    p = ramp_plan(dt, d1, v1, a1, peaks, time_scale, level, span)
+    p = ramp_plan(dt, d1, v1, a1, peaks, time_scale, level, span, fraction)
     k = p.disp.shape[0]
     t = np.concatenate([t, t[-1] + dt * np.arange(1, k + 1)])
     disp, vel, acc = np.vstack([disp, p.disp]), np.vstack([vel, p.vel]), np.vstack([acc, p.accel])
     t_record = np.concatenate([t_record, np.full(k, np.nan)])
     start = {"disp_m": d1.tolist(), "vel_mps": v1.tolist(), "accel_mps2": a1.tolist()}
-    return t, disp, vel, acc, t_record, describe(p, axes, start)
+    return t, disp, vel, acc, t_record, describe(p, axes, start, peaks[2])

@@ -1,33 +1,38 @@
 """The return ramp to rest at home after a record that ends in motion, planned under the limits.
 
-**Law.** Two parts, per axis, on the target's own grid:
+**Law.** Two parts, per axis, on the target's own grid, both jerk-limited and gentle: the
+platform's acceleration on the ramp stays within ``max_accel_fraction`` (default
+:data:`MAX_ACCEL_FRACTION`, 10 %) of the record's own peak |accel| on that axis, and its jerk
+within that bound per :data:`JERK_RISE_RECORD_S` of record time (the acceleration takes at least
+that long to reach its bound), so that a specimen does not feel the ramp as a jolt:
 
 1. *Brake*: the velocity falls from the record's last (v, a) to rest along a cubic Hermite
    (v and a continuous at the join, v = a = 0 at the end), a quartic in displacement. Its
-   duration is the shortest whose peak |accel| stays within the record's own peak |accel|
-   on every axis (hard braking stops soonest, so it travels least); when even that carries
-   the table beyond the record's own extreme displacement on that side of home (the room
-   differs on either side), it brakes harder, up to twice the record's peak |accel|, to stay
-   within it.
+   duration is the shortest whose peak |accel| and |jerk| stay within those bounds on every
+   axis (the record's own last |accel| when larger: the brake starts from it); the shortest
+   travels least.
 2. *Return*: a rest-to-rest quintic from where the brake stopped to home. It is monotone,
    so it never goes beyond its start; its duration is the shortest (at least 0.5 s of record
-   time) whose peak |accel| is within 10 % and whose peak |vel| is within 100 % of the
-   record's peaks, lengthened so that the whole ramp lasts a multiple of 0.5 s of record time
-   (when that is a whole number of samples: tables then end on a round time).
+   time) whose peak |accel| and |jerk| are within the same bounds and whose peak |vel| is within
+   100 % of the record's, lengthened so that the whole ramp lasts a multiple of 0.5 s of record
+   time (when that is a whole number of samples: tables then end on a round time).
 
-So the ramp stays within the record's own lowest and highest displacement on each axis (hence
-within max(record peak, |d_end|)), except when the record ends moving outward at its own
-extreme, where no bounded brake can; then it goes beyond by the stopping distance at twice
-the record's peak acceleration. Every bound
-scales with the record, so the ramp's length in samples does not change with the scales.
+The return never goes beyond where the brake stopped; the brake goes beyond the record's end by its
+stopping distance under those bounds, which for a window cut while the table moves fast can carry
+it beyond the record's own extremes (the limits are checked there, see below). Every bound scales
+with the record, so the ramp's length in samples does not change with the scales.
 
 **Under the limits.** :func:`checked` checks the target; when a violation falls on the ramp
 rows, it plans other ramps and checks the ramp rows alone (with the record's crank angles at
 its last sample as the start): slower ones when only dynamic limits break (``level`` 1, 2, ...
 up to :data:`MAX_LEVEL`: the return twice as long each time, the brake too while it stays
 within the record's extremes), ones braking harder when a kinematic limit breaks (the ramp
-travels too far: ``level`` -1, -2, ... up to :data:`MAX_HARD`, the brake's cap doubled each
-time). A ramp that cannot be made feasible is named as the cause in the verdict.
+travels too far: ``level`` -1, -2, ... up to :data:`MAX_HARD`; these leave the ramp's
+acceleration bound, as ``accel_vs_record`` in the report shows, since the limits come first):
+level -1 brakes just hard enough to stay within the record's own extreme displacement on each side
+of home (the room differs on either side), within :data:`BRAKE_ACCEL_CAP` times the record's peak
+|accel|; levels -2, -3 brake as short as twice and four times that cap allow. A ramp that
+cannot be made feasible is named as the cause in the verdict.
 """
 
 from __future__ import annotations
@@ -47,13 +52,20 @@ from capaman_opt.quake.target import PlatformTarget, axis_peaks
 from capaman_opt.quake.verdict import Violation, fmt_t
 
 LAW = (
-    "brake to rest (cubic velocity, peak deceleration within the record's peak acceleration), "
-    "then a rest-to-rest quintic to home"
+    "brake to rest (cubic velocity), then a rest-to-rest quintic to home; acceleration within "
+    "max_accel_fraction of the record's peak acceleration per axis, jerk within that per 0.1 s of record time"
 )
 MAX_LEVEL = 4  # slower plans tried after the first: the last one's return is 16 times as long
-MAX_HARD = 2  # harder-braking plans tried after the first (level -1, -2: the brake's cap doubled each time)
-BRAKE_ACCEL_CAP = 2.0  # the brake may reach this times the record's peak |accel| to stay within its peak |disp|
-RETURN_ACCEL_SHARE = 0.1  # the return's peak |accel| / the record's peak |accel|
+MAX_HARD = 3  # harder-braking plans tried after the first (-1: within the record's extremes; -2, -3: shorter)
+BRAKE_ACCEL_CAP = 2.0  # the harder-braking plan of level -1 may reach this times the record's peak |accel|
+#: Default bound on the ramp's platform acceleration per axis / the record's own peak |accel| on that
+#: axis (``[quake] ramp_max_accel_fraction``). Issue 21 measured the old brake (within 100 % of the PGA,
+#: 0.04 s long) at 75-90 % of the y and z PGA of a three-component set: a step a specimen feels.
+MAX_ACCEL_FRACTION = 0.1
+#: The ramp's jerk bound is its acceleration bound per this much record time (s): the acceleration
+#: takes at least this long to rise to its bound (a 0.04 s brake was a jolt).
+JERK_RISE_RECORD_S = 0.1
+QUINTIC_JERK = 60.0  # peak |d3/ds3| of the rest-to-rest quintic (at s = 0 and 1)
 MIN_RETURN_RECORD_S = 0.5  # shortest return, in record time (s)
 QUINTIC_ACCEL = 10.0 / math.sqrt(3.0)  # peak |d2/ds2| of the rest-to-rest quintic 10 s^3 - 15 s^4 + 6 s^5
 QUINTIC_VEL = 1.875  # its peak |d/ds|
@@ -71,6 +83,10 @@ class RampPlan:
     brake_s, return_s : durations of the brake and of the return (s, table time).
     stop_m : (m,) displacement where the brake stops.
     level : 0 for the first plan, n > 0 for the n-th slower one, n < 0 for one braking harder.
+    accel_bound, jerk_bound : (m,) the ramp's planned bounds per axis (m/s^2, m/s^3): the fraction of
+        the record's peak |accel| (or the record's last |accel| when larger), and that per
+        ``JERK_RISE_RECORD_S`` of record time.
+    max_accel_fraction : the fraction asked for.
     """
 
     disp: np.ndarray
@@ -80,6 +96,9 @@ class RampPlan:
     return_s: float
     stop_m: np.ndarray
     level: int
+    accel_bound: np.ndarray
+    jerk_bound: np.ndarray
+    max_accel_fraction: float
 
     @property
     def duration_s(self) -> float:
@@ -96,17 +115,25 @@ def _brake(d: np.ndarray, v: np.ndarray, a: np.ndarray, T: float, s: np.ndarray)
     return disp, vel, acc
 
 
+def _brake_jerk(v: np.ndarray, a: np.ndarray, T: np.ndarray) -> np.ndarray:
+    """Peak |jerk| of the brake of duration T: its jerk is linear in time, so the larger of its ends."""
+    return np.maximum(np.abs(-6.0 * v / T - 4.0 * a), np.abs(6.0 * v / T + 2.0 * a)) / T
+
+
 def _brake_samples(
-    dt: float, d: np.ndarray, v: np.ndarray, a: np.ndarray, peaks: np.ndarray, span: np.ndarray, level: int
-) -> int:
+    dt: float, d: np.ndarray, v: np.ndarray, a: np.ndarray, peaks: np.ndarray, span: np.ndarray, level: int,
+    bounds: tuple[np.ndarray, np.ndarray],
+) -> int:  # fmt: skip
     """The brake's length in samples (see the module notes); 0 when the record ends at rest.
 
     ``span`` (2, m): the record's lowest and highest displacement per axis (the room differs
-    on either side of home, so the brake stays within the record's own extreme on each side).
+    on either side of home: a slower plan's brake goes no further beyond them than the first plan's).
+    ``bounds``: the ramp's acceleration and jerk bounds per axis (m/s^2, m/s^3).
     """
     if not (np.any(np.abs(v) > 0) or np.any(np.abs(a) > 0)):
         return 0
-    a_allow = np.maximum(peaks[2], np.abs(a))
+    a_allow, j_allow = bounds
+    a_cap = np.maximum(peaks[2], np.abs(a))  # braking harder: relative to the record's own peak
     lo, hi = np.minimum(span[0], d), np.maximum(span[1], d)
     n = _BRAKE_SAMPLES
     acc_peak = np.empty((n.size, d.size))
@@ -116,18 +143,23 @@ def _brake_samples(
         dd, _, aa = _brake(d, v, a, T[:, None, None], _S[None, :, None])
         acc_peak[i0 : i0 + 64] = np.max(np.abs(aa), axis=1)
         d_min[i0 : i0 + 64], d_max[i0 : i0 + 64] = np.min(dd, axis=1), np.max(dd, axis=1)
+    jerk_peak = _brake_jerk(v[None, :], a[None, :], dt * n[:, None])
     # how far beyond the record's extremes (0 inside), per axis
     beyond = np.maximum(np.maximum(lo - d_min, d_max - hi), 0.0)
     tol = 1e-9 * np.maximum(hi - lo, 1e-300)
-    soft = np.all(acc_peak <= a_allow * (1 + 1e-9), axis=1)
-    capped = np.all(acc_peak <= BRAKE_ACCEL_CAP * 2.0 ** max(-level, 0) * a_allow * (1 + 1e-9), axis=1)
-    inside = np.all(beyond <= tol, axis=1)
-    if level < 0:  # braking harder: as short as the raised cap allows (the least travel)
-        return int(n[int(np.argmax(capped))]) if capped.any() else int(n[-1])
+    soft = np.all((acc_peak <= a_allow * (1 + 1e-9)) & (jerk_peak <= j_allow * (1 + 1e-9)), axis=1)
+    # The shortest brake within the ramp's bounds travels least. It is not made harder to stay within the
+    # record's extremes (the bounds are what a specimen feels); if its travel breaks a kinematic limit,
+    # ``checked`` plans harder-braking ramps (level < 0).
     i_soft = int(np.argmax(soft)) if soft.any() else n.size - 1
-    if not inside[i_soft]:
+    if level < 0:
+        capped = np.all(acc_peak <= BRAKE_ACCEL_CAP * 2.0 ** (-level - 1) * a_cap * (1 + 1e-9), axis=1)
+        inside = np.all(beyond <= tol, axis=1)
         ok = np.flatnonzero(capped & inside & (np.arange(n.size) <= i_soft))
-        i_soft = int(ok[-1]) if ok.size else (int(np.argmax(capped)) if capped.any() else i_soft)
+        if level == -1 and ok.size:  # first: just hard enough to stay within the record's extremes
+            return int(n[ok[-1]])
+        # then as short as the raised cap allows (the least travel)
+        return int(n[int(np.argmax(capped))]) if capped.any() else int(n[-1])
     if level == 0:
         return int(n[i_soft])
     # Slower plans: up to 2^level times as long, while within the extremes (or the first plan's excursion).
@@ -136,9 +168,22 @@ def _brake_samples(
     return int(n[ok[-1]]) if ok.size else int(n[i_soft])
 
 
+def bounds(
+    peaks: np.ndarray, a_end: np.ndarray, time_scale: float, max_accel_fraction: float = MAX_ACCEL_FRACTION
+) -> tuple[np.ndarray, np.ndarray]:
+    """The ramp's acceleration (m/s^2) and jerk (m/s^3) bounds per axis.
+
+    ``max_accel_fraction`` of the record's peak |accel| (``peaks[2]``), or the record's last
+    |accel| ``a_end`` when larger (the brake starts from it); the jerk bound is that per
+    ``JERK_RISE_RECORD_S`` of record time (``time_scale``: table time / record time).
+    """
+    a_allow = np.maximum(max_accel_fraction * np.asarray(peaks[2], float), np.abs(np.asarray(a_end, float)))
+    return a_allow, a_allow / (JERK_RISE_RECORD_S * time_scale)
+
+
 def plan(
     dt: float, d: np.ndarray, v: np.ndarray, a: np.ndarray, peaks: np.ndarray, time_scale: float, level: int = 0,
-    span: np.ndarray | None = None,
+    span: np.ndarray | None = None, max_accel_fraction: float = MAX_ACCEL_FRACTION,
 ) -> RampPlan:  # fmt: skip
     """The return ramp from the record's last (d, v, a) to rest at home (0), on the grid of step ``dt``.
 
@@ -151,6 +196,8 @@ def plan(
     level : 0 for the first plan, n > 0 for the n-th slower one, n < 0 for one braking harder
         (the brake's cap 2^-n times as high, the brake as short as it allows; see the module notes).
     span : (2, m) the record's lowest and highest displacement per axis (default -peak, +peak).
+    max_accel_fraction : bound on the ramp's |accel| per axis / the record's peak |accel| there
+        (:func:`bounds`; the jerk bound follows from it).
 
     Returns
     -------
@@ -158,7 +205,8 @@ def plan(
     """
     d, v, a = (np.asarray(x, float) for x in (d, v, a))
     span = np.vstack([-peaks[0], peaks[0]]) if span is None else np.asarray(span, float)
-    kb = _brake_samples(dt, d, v, a, peaks, span, level)
+    a_allow, j_allow = bounds(peaks, a, time_scale, max_accel_fraction)
+    kb = _brake_samples(dt, d, v, a, peaks, span, level, (a_allow, j_allow))
     if kb:
         s = (np.arange(1, kb + 1) / kb)[:, None]
         bd, bv, ba = _brake(d, v, a, kb * dt, s)
@@ -167,11 +215,13 @@ def plan(
     else:
         bd = bv = ba = np.zeros((0, d.size))
         stop = d.copy()
-    # Return: the shortest rest-to-rest quintic within 10 % of the record's peak accel, 100 % of its peak vel.
+    # Return: the shortest rest-to-rest quintic within the acceleration and jerk bounds and 100 % of the
+    # record's peak vel.
     with np.errstate(divide="ignore", invalid="ignore"):
-        t_acc = np.sqrt(QUINTIC_ACCEL * np.abs(stop) / (RETURN_ACCEL_SHARE * peaks[2]))
+        t_acc = np.sqrt(QUINTIC_ACCEL * np.abs(stop) / a_allow)
+        t_jerk = np.cbrt(QUINTIC_JERK * np.abs(stop) / j_allow)
         t_vel = QUINTIC_VEL * np.abs(stop) / peaks[1]
-    need = np.nan_to_num(np.maximum(t_acc, t_vel), nan=0.0, posinf=0.0)
+    need = np.nan_to_num(np.maximum(np.maximum(t_acc, t_jerk), t_vel), nan=0.0, posinf=0.0)
     tr = max(float(np.max(need, initial=0.0)), MIN_RETURN_RECORD_S * time_scale) * 2.0 ** max(level, 0)
     kr = max(2, int(math.ceil(tr / dt - 1e-6)))
     # The whole ramp lasts a whole number of 0.5 s of record time when that is whole samples, so that
@@ -186,11 +236,22 @@ def plan(
     rv = -stop * (30 * s**2 - 60 * s**3 + 30 * s**4) / T
     ra = -stop * (60 * s - 180 * s**2 + 120 * s**3) / T**2
     rd[-1], rv[-1], ra[-1] = 0.0, 0.0, 0.0  # exactly at rest at home
-    return RampPlan(np.vstack([bd, rd]), np.vstack([bv, rv]), np.vstack([ba, ra]), kb * dt, T, stop, level)
+    return RampPlan(np.vstack([bd, rd]), np.vstack([bv, rv]), np.vstack([ba, ra]), kb * dt, T, stop, level,
+                    a_allow, j_allow, float(max_accel_fraction))  # fmt: skip
 
 
-def describe(p: RampPlan, axes: tuple[str, ...], start: dict) -> dict:
-    """The report's ``ramp`` entry of a plan (before it is checked): law, durations, peaks."""
+def describe(p: RampPlan, axes: tuple[str, ...], start: dict, record_peak_accel: np.ndarray | None = None) -> dict:
+    """The report's ``ramp`` entry of a plan (before it is checked): law, durations, peaks, bounds.
+
+    ``record_peak_accel`` (m,): the record's peak |accel| per axis (table units), for the ramp's
+    peak beside it (``accel_vs_record``: the ramp's peak |accel| / the record's, per axis).
+    """
+    peaks = axis_peaks(axes, p.disp, p.vel, p.accel)
+    rel = {}
+    if record_peak_accel is not None:
+        for j, ax in enumerate(axes):
+            pk = float(record_peak_accel[j])
+            rel[ax] = peaks[ax]["accel_mps2"] / pk if pk > 0 else None
     return {
         "added": True,
         "law": LAW,
@@ -201,10 +262,31 @@ def describe(p: RampPlan, axes: tuple[str, ...], start: dict) -> dict:
         "samples": int(p.disp.shape[0]),
         "from": start,
         "stop_m": p.stop_m.tolist(),
-        "peaks": axis_peaks(axes, p.disp, p.vel, p.accel),
+        "peaks": peaks,
+        "max_accel_fraction": p.max_accel_fraction,
+        "accel_bound_mps2": dict(zip(axes, p.accel_bound.tolist(), strict=True)),
+        "jerk_bound_mps3": dict(zip(axes, p.jerk_bound.tolist(), strict=True)),
+        "accel_vs_record": rel,
         "within_limits": None,
         "tries": [],
     }
+
+
+def ramp_lines(info: dict) -> list[str]:
+    """The screen line of a report's ``ramp`` entry: its duration, and its peak platform acceleration per axis
+    beside the record's (the share of the record's PGA there), against the bound asked for."""
+    if not info.get("added"):
+        return []
+    rel = info.get("accel_vs_record") or {}
+    parts = []
+    for ax, pk in info["peaks"].items():
+        r = rel.get(ax)
+        rec = f" ({100 * r:.1f} % of the record's {pk['accel_mps2'] / r:.4g})" if r else ""
+        parts.append(f"{ax} {pk['accel_mps2']:.4g} m/s^2{rec}")
+    bound = info.get("max_accel_fraction")
+    within = "" if bound is None else f"; bound {100 * bound:g} % of the record's PGA per axis, jerk-limited"
+    return [f"  return ramp: {info['duration_s']:.4g} s (brake {info['brake_s']:.4g} s), peak platform accel "
+            + ", ".join(parts) + within]  # fmt: skip
 
 
 # --------------------------------------------------------------------------- planned under the limits

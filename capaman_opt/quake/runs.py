@@ -25,7 +25,7 @@ from capaman_opt.quake.feasibility import IKBase, QuakeCheck
 from capaman_opt.quake.ground import RecordMotion, intensity_report, prepare
 from capaman_opt.quake.home import HomeChoice, resolve_home
 from capaman_opt.quake.mapping import to_platform
-from capaman_opt.quake.ramp import RampedCheck, checked
+from capaman_opt.quake.ramp import MAX_ACCEL_FRACTION, RampedCheck, checked, ramp_lines
 from capaman_opt.quake.report import check_report, fit_limits_report, parasitic, run_report
 from capaman_opt.quake.search import max_length_scale, min_time_scale
 from capaman_opt.quake.similitude import Similitude
@@ -45,7 +45,7 @@ class QuakeJob:
     similitude : the scales; ``time_rule`` None when the time scale is sqrt(L).
     processing : user processing settings (``ProcessingSettings`` field names).
     home : (3,) home crank angles (rad), or None to choose it.
-    rate_hz, window, ramp, ik_cond_max : see ``to_platform``, ``prepare``, ``check``.
+    rate_hz, window, ramp, ramp_accel_fraction, ik_cond_max : see ``to_platform``, ``prepare``, ``check``.
     allow_singular_home : accept a home at or beyond the alpha = 90 deg singularity (``home_from_alpha``).
     processed : ``ground.prepare`` or a cached twin of it (the io layer's ``io.processed.prepare``).
     home_resolver : ``home.resolve_home`` or a twin that keeps the rooms on disk (``io.rooms.resolve_home``).
@@ -71,6 +71,7 @@ class QuakeJob:
     limits_source: str = "default"
     export_rate_hz: float = 100.0
     ramp: bool = True
+    ramp_accel_fraction: float = MAX_ACCEL_FRACTION
     ik_cond_max: float = IK_COND_MAX
     search: bool = True
     tol: float = SCALE_TOL
@@ -96,7 +97,8 @@ class QuakeJob:
         self, motion: RecordMotion, home: HomeChoice, rate_hz: float | None, ramp_level: int = 0
     ) -> PlatformTarget:
         """The platform target at ``rate_hz`` (None: the record's samples), its return ramp of plan ``ramp_level``."""
-        return to_platform(motion, self.similitude, home, rate_hz=rate_hz, ramp=self.ramp, ramp_level=ramp_level)
+        return to_platform(motion, self.similitude, home, rate_hz=rate_hz, ramp=self.ramp, ramp_level=ramp_level,
+                           ramp_accel_fraction=self.ramp_accel_fraction)  # fmt: skip
 
     def ramped(
         self, motion: RecordMotion, home: HomeChoice, rate_hz: float | None, mode: str, start: int = 0,
@@ -198,7 +200,8 @@ def _searches(
             out[k] = None
             out[f"{k}_reason"] = "not searched (--no-search or [quake] search = false)"
         return out
-    kw = {"rate_hz": job.rate_hz, "ramp": job.ramp, "tol": job.tol, "ik_cond_max": job.ik_cond_max}
+    kw = {"rate_hz": job.rate_hz, "ramp": job.ramp, "ramp_accel_fraction": job.ramp_accel_fraction, "tol": job.tol,
+          "ik_cond_max": job.ik_cond_max}  # fmt: skip
     L = job.similitude.resolved_length_scale()
     T = job.similitude.factors()["time"]
     # the run's own L holds with the job's time rule only (e.g. not under an amplitude scale)
@@ -277,7 +280,7 @@ class FitRun:
             out.append(f"  {ax}: PGA ratio {_fmt(fd.get('pga_ratio'))}, RMS error {_fmt(fd.get('rms_error'), 'm/s^2')} "
                        f"({_fmt(100 * rel if rel is not None else None)} %), correlation {_fmt(fd.get('correlation'))}")
         out += [f"  - {v}" for v in report["verdict"]]
-        out += [f"  checked: {checked_summary(res.checks)}", *processing_lines(report)]
+        out += [f"  checked: {checked_summary(res.checks)}", *processing_lines(report), *ramp_lines(report["ramp"])]
         if why and report["crank_table"]["written"]:
             out.append(f"  --force: wrote crank_table.csv although {why} (report.json crank_table.forced = true)")
         elif why:
@@ -394,6 +397,7 @@ def check_lines(name: str, r: dict, d: Path, checked: str | None = None) -> list
         "  parasitic rotation (from home): "
         + "; ".join(f"{k[:-4]} peak {_fmt(v['peak'], 'deg')}, RMS {_fmt(v['rms'], 'deg')}" for k, v in p.items()),
         *processing_lines(r),
+        *ramp_lines(r.get("ramp", {})),
     ]
     for k, label in (("max_length_scale", "max length scale"), ("min_time_scale", "min time scale")):
         why = r.get(f"{k}_reason")

@@ -27,7 +27,7 @@ from capaman_opt.quake.feasibility import IKBase, QuakeCheck
 from capaman_opt.quake.ground import RecordMotion
 from capaman_opt.quake.home import HomeChoice
 from capaman_opt.quake.mapping import to_platform
-from capaman_opt.quake.ramp import checked
+from capaman_opt.quake.ramp import MAX_ACCEL_FRACTION, checked
 from capaman_opt.quake.similitude import Similitude
 from capaman_opt.quake.target import PlatformTarget
 
@@ -213,7 +213,8 @@ class _Feasibility:
         sim = self.sim_of(s)
 
         def build(level: int) -> PlatformTarget:
-            return to_platform(self.motion, sim, self.home, rate_hz=o.rate_hz, ramp=o.ramp, ramp_level=level)
+            return to_platform(self.motion, sim, self.home, rate_hz=o.rate_hz, ramp=o.ramp, ramp_level=level,
+                               ramp_accel_fraction=o.ramp_accel_fraction)  # fmt: skip
 
         # Only the verdict is needed: stop the IK at the first failing chunk. The return ramp is
         # planned as a run's check plans it (slower ramps when it alone breaks a limit).
@@ -234,6 +235,7 @@ class _Options:
     ramp: bool
     ik_cond_max: float
     base: IKBase | None = None
+    ramp_accel_fraction: float = MAX_ACCEL_FRACTION
 
 
 def _search(
@@ -303,7 +305,8 @@ class SearchOptions(TypedDict, total=False):
     """The keyword options both scale searches take (each optional).
 
     ``rate_hz``: the solve rate in table time (None: the record's own samples); ``ramp``: plan the
-    return ramp; ``tol``: the relative bracket width to stop at (default ``SCALE_TOL``);
+    return ramp; ``ramp_accel_fraction``: its acceleration bound (``ramp.plan``); ``tol``: the relative
+    bracket width to stop at (default ``SCALE_TOL``);
     ``ik_cond_max``: the IK condition bound; ``reuse``: a converged IK to start from where a step's
     positions are the same (see ``feasibility.check``); ``progress``: hears of every step (see
     ``_search``); ``start``: a scale expected feasible (the run's own), where the walk begins;
@@ -312,6 +315,7 @@ class SearchOptions(TypedDict, total=False):
 
     rate_hz: float | None
     ramp: bool
+    ramp_accel_fraction: float
     tol: float
     ik_cond_max: float
     reuse: IKBase | None
@@ -325,7 +329,8 @@ def _options(o: SearchOptions) -> tuple[_Options, float, dict]:
     known = set(SearchOptions.__annotations__)
     if set(o) - known:
         raise TypeError(f"unknown scale-search option(s) {sorted(set(o) - known)}; expected {sorted(known)}")
-    feas = _Options(o.get("rate_hz"), o.get("ramp", True), o.get("ik_cond_max", IK_COND_MAX), o.get("reuse"))
+    feas = _Options(o.get("rate_hz"), o.get("ramp", True), o.get("ik_cond_max", IK_COND_MAX), o.get("reuse"),
+                    o.get("ramp_accel_fraction", MAX_ACCEL_FRACTION))  # fmt: skip
     return feas, o.get("tol", SCALE_TOL), {k: o.get(k) for k in ("progress", "start", "start_check")}
 
 

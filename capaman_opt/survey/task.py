@@ -203,7 +203,8 @@ def _raw_peaks(records: list, motion: Any, comps: list[dict]) -> tuple[float, fl
 
 def _binding(job: _SurveyJob, motion: Any, home: HomeChoice, sim: Similitude) -> str | None:
     """The name of the worst violated limit at ``sim`` (one check, stopped at the first IK failure)."""
-    rc = checked(lambda k: to_platform(motion, sim, home, rate_hz=job.rate_hz, ramp=job.ramp, ramp_level=k),
+    rc = checked(lambda k: to_platform(motion, sim, home, rate_hz=job.rate_hz, ramp=job.ramp, ramp_level=k,
+                                       ramp_accel_fraction=job.ramp_accel_fraction),
                  job.model, job.limits, mode="verdict", ik_cond_max=job.ik_cond_max, max_failures=0)  # fmt: skip
     return rc.violations[0].check.name if rc.violations else None
 
