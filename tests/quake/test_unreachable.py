@@ -166,7 +166,8 @@ def test_oak_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     r = json.loads((out / "report.json").read_text())
     assert r["unreachable"], r["verdict"]
     u = r["unreachable"][0]
-    assert u["t_s"][0] == pytest.approx(0.9023, abs=1e-3) and u["axis"] == "x"
+    # the record as PEER processed it (integration only; 0.9023 s under the raw chain it used to get)
+    assert u["t_s"][0] == pytest.approx(0.9000, abs=1e-3) and u["axis"] == "x"
     assert r["verdict"][0].startswith("target out of reach")
     assert r["crank_table"] is None and not (out / "crank_table.csv").exists()
     # the torque peaks next to the span are said to come from the approach to it
