@@ -31,6 +31,7 @@ from capaman_opt import timing
 from capaman_opt.commands.progress import ProgressLine
 from capaman_opt.errors import InfeasibleError, SolverError
 from capaman_opt.io import excitation_problem, export, problem_file
+from capaman_opt.io.crank_table import crank_table_columns, write_crank_table
 from capaman_opt.io.result_dir import result_dir
 from capaman_opt.io.timing_problem import from_problem
 
@@ -66,12 +67,22 @@ def figures(res: timing.TimingResult, limits: Any, label: str) -> dict[str, Call
             "phase_plane.png": lambda: timing_plots.phase_figure(res, f"{label}: phase plane")}  # fmt: skip
 
 
+def reserved(problem: problem_file.Problem) -> dict:
+    """The record's ``feedback_reserve`` (and its screen line) when the problem keeps one; {} otherwise."""
+    rec = problem.limits.reserve_record()
+    if rec:
+        planned = ", ".join(f"{k} {v:.4g}" for k, v in rec["planned"].items())
+        print(f"{problem.name}: planned within {planned} (feedback_reserve {rec['fraction']:g})")
+    return {"feedback_reserve": rec} if rec else {}
+
+
 def run(args: argparse.Namespace) -> int:
     """Parse -> solve -> print -> write; returns the exit code (raises for exit 3)."""
     problem = problem_file.load(Path(args.problem))
     if excitation_problem.is_excitation(problem):
         return run_excitation(args, problem)
     tp, tr = from_problem(problem)
+    reserve = reserved(problem)
     line = ProgressLine(sys.stderr)
     try:
         res = timing.solve(tp, tr, progress=line)
@@ -86,13 +97,13 @@ def run(args: argparse.Namespace) -> int:
         label = f"{name}: {res.objective}" + ("" if res.optimal else " (NOT OPTIMAL)")
         rate = problem.export.rate_hz
         ev = tp.model.evaluate(res.sample_rate(rate))
-        rec = res.to_record(problem.to_dict(), rate, ev.traj.n) | {"versions": export.versions()}
+        rec = res.to_record(problem.to_dict(), rate, ev.traj.n) | reserve | {"versions": export.versions()}
         from capaman_opt.plots.timing import DPI  # matplotlib loads only when there is something to draw
 
         with result_dir(d) as staged:  # the table, its record and the figures: one result
             for fname, draw in figures(res, tp.limits, label).items():
                 export.save_figure(staged / fname, draw, DPI)
-            export.write_csv(staged / "crank_table.csv", export.trajectory_columns(ev))
+            write_crank_table(staged / "crank_table.csv", crank_table_columns(ev))
             export.write_json(staged / "crank_table.json", rec)
     if res.optimal:
         print("\n".join(res.lines(name)))
@@ -112,7 +123,8 @@ def run_excitation(args: argparse.Namespace, problem: problem_file.Problem) -> i
     from capaman_opt.playback.excitation import optimise_excitation
 
     spec = excitation_problem.read_spec(problem)
-    limits = problem.limits
+    limits = problem.limits.planned()  # the feedback reserve is kept free of the plan
+    reserve = reserved(problem)
     model = Model(problem.robot, problem.payload, problem.load)
     rate = problem.export.rate_hz
     res = optimise_excitation(model, limits, spec, rate)
@@ -120,9 +132,9 @@ def run_excitation(args: argparse.Namespace, problem: problem_file.Problem) -> i
     print(f"{name}: limits on the dense resampling ({res.evaluation.traj.n} samples):")
     print("\n".join(limit_table(res.checks)))
     d = out_dir(args.out, name)
-    rec = res.to_dict(spec, rate, problem.to_dict()) | {"versions": export.versions()}
+    rec = res.to_dict(spec, rate, problem.to_dict()) | reserve | {"versions": export.versions()}
     with result_dir(d) as staged:  # the table and its record: one result
-        export.write_csv(staged / "crank_table.csv", export.trajectory_columns(res.evaluation))
+        write_crank_table(staged / "crank_table.csv", crank_table_columns(res.evaluation))
         export.write_json(staged / "crank_table.json", rec)
     print(f"{name}: excitation: condition number {res.condition_number:.4g} (columns scaled); duration "
           f"{res.evaluation.traj.duration:.6g} s; {spec.starts} starts in {res.stats['solve_s']:.3g} s")
