@@ -28,20 +28,26 @@ def private_cache(monkeypatch, folder: Path, owner, name: str, count=lambda *a, 
 PEER_DOWNLOAD = ROOT / "tests" / "data" / "peer_download"  # a real PEER NGA-West2 download, as it came
 
 
-def peer_metadata() -> dict[str, dict[str, str]]:
-    """PEER's metadata rows of the shared download's ``_SearchResults.csv`` by RSN, read with the csv module
-    (independently of the package's reader): the reference the catalogue and intensity tests compare with."""
+def peer_section(title: str) -> list[list[str]]:
+    """The csv rows of one section of the shared download's ``_SearchResults.csv`` (the lines after the one
+    naming ``title``, up to the first blank one), read with the csv module, independently of the package."""
     import csv
     import io
 
     lines = (PEER_DOWNLOAD / "_SearchResults.csv").read_text().splitlines()
-    start = next(i for i, ln in enumerate(lines) if "Summary of Metadata of Selected Records" in ln) + 1
+    start = next(i for i, ln in enumerate(lines) if title in ln) + 1
     block = []
     for ln in lines[start:]:
         if not ln.strip():
             break
         block.append(ln)
-    rows = list(csv.reader(io.StringIO("\n".join(block)), skipinitialspace=True))
+    return list(csv.reader(io.StringIO("\n".join(block)), skipinitialspace=True))
+
+
+def peer_metadata() -> dict[str, dict[str, str]]:
+    """PEER's metadata rows of the shared download's ``_SearchResults.csv`` by RSN (``peer_section``): the
+    reference the catalogue and intensity tests compare with."""
+    rows = peer_section("Summary of Metadata of Selected Records")
     head = [h.strip() for h in rows[0]]
     out = [dict(zip(head, (c.strip() for c in r), strict=False)) for r in rows[1:]]
     return {r["Record Sequence Number"]: r for r in out}

@@ -4,11 +4,8 @@ read here with the csv module, independently of the package's readers of that re
 
 from __future__ import annotations
 
-import csv
-import io
-
 import numpy as np
-from testdata import PEER_DOWNLOAD, peer_metadata
+from testdata import PEER_DOWNLOAD, peer_metadata, peer_section
 
 from capaman_opt.ground_motion.spectra import response_spectrum
 from capaman_opt.io.records import read_at2
@@ -19,14 +16,7 @@ TOL = 0.005  # issue 21: within 0.5 % of PEER's listed pSa
 
 def _peer_spectra() -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """PEER's periods (s) and its pSa (g) by column title ('RSN-1 Horizontal-1 pSa (g)')."""
-    lines = (PEER_DOWNLOAD / "_SearchResults.csv").read_text().splitlines()
-    start = next(i for i, ln in enumerate(lines) if "Unscaled Horizontal & Vertical Spectra" in ln) + 1
-    block = []
-    for ln in lines[start:]:
-        if not ln.strip():
-            break
-        block.append(ln)
-    rows = list(csv.reader(io.StringIO("\n".join(block))))
+    rows = peer_section("Unscaled Horizontal & Vertical Spectra")
     head = [h.strip() for h in rows[0]]
     table = {h: np.array([float(r[k]) if r[k].strip() else np.nan for r in rows[1:]]) for k, h in enumerate(head)}
     return table.pop("Period (sec)"), table
