@@ -1,8 +1,9 @@
 """``capaman-opt playback TABLE --compensate N`` and ``--measured RUN.csv`` on El Centro UP (issue 22, part 3).
 
-The table is the shipped vertical problem's quake check table of the record's strong-motion
-window (record time 0-6 s: its PGA is at 2.3 s), played at a 4 ms servo on a plant 20 %
-heavier than the table's model. The full 53.8 s record's figures are in the README.
+The done-when case: the shipped vertical problem's quake check table of the whole record (at the
+problem's own scales, ``--no-search``), played at a 4 ms servo on a plant 20 % heavier than the
+table's model, compensated three times and played again. The other tests use the table of the
+record's strong-motion window (record time 0-6 s: its PGA is at 2.3 s), on the same drives.
 """
 
 from __future__ import annotations
@@ -28,23 +29,41 @@ def _csv(path: Path) -> tuple[list[str], np.ndarray]:
     return rows[0], np.array([[float(v) if v else np.nan for v in r] for r in rows[1:]])
 
 
-@pytest.fixture(scope="module")
-def table(tmp_path_factory) -> Path:
+def _check(tmp_path_factory, *window: str) -> Path:
     out = tmp_path_factory.mktemp("elcentro") / "check"
-    assert main(["quake", "check", "--problem", str(PROBLEM), "--no-search", "--record-window", "0,6",
-                 "--out", str(out)]) == 0  # fmt: skip
+    assert main(["quake", "check", "--problem", str(PROBLEM), "--no-search", *window, "--out", str(out)]) == 0
     return out / "crank_table.csv"
 
 
-@pytest.fixture(scope="module")
-def compensated(table, tmp_path_factory) -> Path:
+def _compensate(table: Path, tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("elcentro") / "comp"
     assert main(["playback", str(table), *PLAY, "--compensate", "3", "--out", str(out)]) == 0
     return out
 
 
-def test_three_iterations_meet_the_shake_table_criteria(compensated) -> None:
-    r = json.loads((compensated / "playback.json").read_text())
+@pytest.fixture(scope="module")
+def table(tmp_path_factory) -> Path:
+    return _check(tmp_path_factory, "--record-window", "0,6")
+
+
+@pytest.fixture(scope="module")
+def compensated(table, tmp_path_factory) -> Path:
+    return _compensate(table, tmp_path_factory)
+
+
+@pytest.fixture(scope="module")
+def full_table(tmp_path_factory) -> Path:
+    return _check(tmp_path_factory)
+
+
+@pytest.fixture(scope="module")
+def full_compensated(full_table, tmp_path_factory) -> Path:
+    return _compensate(full_table, tmp_path_factory)
+
+
+@pytest.mark.parametrize("which", ["full_compensated", "compensated"])
+def test_three_iterations_meet_the_shake_table_criteria(which, request) -> None:
+    r = json.loads((request.getfixturevalue(which) / "playback.json").read_text())
     its = r["compensation"]["iterations"]
     assert [e["iteration"] for e in its] == [0, 1, 2, 3]
     for e in its:
@@ -81,7 +100,8 @@ def test_the_compensated_table_is_a_crank_table_within_the_limits(compensated, t
     assert np.max(np.abs(dtau)) > 1e-3
 
 
-def test_playing_the_compensated_table_again_gives_the_same_figures(compensated, tmp_path) -> None:
+def test_playing_the_compensated_table_again_gives_the_same_figures(full_compensated, tmp_path) -> None:
+    compensated = full_compensated
     out = tmp_path / "again"
     assert main(["playback", str(compensated / "compensated_table.csv"), *PLAY, "--out", str(out)]) == 0
     again = json.loads((out / "playback.json").read_text())["quake"]["axes"]["z"]
