@@ -394,6 +394,18 @@ def _approach_lines(r: dict) -> list[str]:
             f"{_fmt(ap['cond_threshold'])}, left out of the peaks above)" + (f": {', '.join(peaks)}" if peaks else "")]
 
 
+def _rms_lines(rms: dict | None) -> list[str]:
+    """The RMS torque per crank over the record and its D5-95 window (what a motor's continuous rating meets)."""
+    if not rms or rms.get("record_Nm") is None:
+        return []
+    words = [f"record {', '.join(_fmt(v, 'N m') for v in rms['record_Nm'])}"]
+    if rms.get("d5_95_Nm") is not None and rms.get("d5_95_t_record_s"):
+        a, b = rms["d5_95_t_record_s"]
+        span = f" (record t {a:.3g}-{b:.3g} s)" if a is not None and b is not None else ""
+        words.append(f"D5-95{span} {', '.join(_fmt(v, 'N m') for v in rms['d5_95_Nm'])}")
+    return ["  RMS torque per crank: " + "; ".join(words)]
+
+
 def check_lines(name: str, r: dict, d: Path, checked: str | None = None) -> list[str]:
     """The lines ``quake check`` prints of its report ``r`` (written into ``d``)."""
     sim, h, p = r["similitude"], r["home"], r["parasitic_rotation"]
@@ -410,6 +422,7 @@ def check_lines(name: str, r: dict, d: Path, checked: str | None = None) -> list
         *_approach_lines(r),
         "  parasitic rotation (from home): "
         + "; ".join(f"{k[:-4]} peak {_fmt(v['peak'], 'deg')}, RMS {_fmt(v['rms'], 'deg')}" for k, v in p.items()),
+        *_rms_lines(r.get("torque_rms")),
         *processing_lines(r),
         *ramp_lines(r.get("ramp", {})),
     ]

@@ -151,6 +151,11 @@ def test_rms_torque_over_the_record_and_its_d5_95_window(thermal) -> None:
     r = q.check_report(qc)["torque_rms"]
     assert r["record_Nm"] == pytest.approx(rec.tolist()) and r["d5_95_Nm"] == pytest.approx(win.tolist())
     assert r["d5_95_t_record_s"] == pytest.approx([t5, t95], abs=1e-9)  # t_record = t here
+    from capaman_opt.quake.runs import _rms_lines
+
+    (line,) = _rms_lines(r)  # the screen says both, per crank
+    assert line.startswith("  RMS torque per crank: record ") and f"{rec[0]:.4g} N m" in line
+    assert f"D5-95 (record t {t5:.3g}-{t95:.3g} s) " in line and f"{win[2]:.4g} N m" in line
 
 
 @pytest.mark.parametrize("factor", [0.99, 1.01])
