@@ -96,7 +96,8 @@ class Compensation:
         """playback.json ``compensation``."""
         return {
             "method": "offline drive iteration: r += (G^H G + mu^2 I)^-1 G^H (alpha_target - alpha_played) over "
-                      "the whole record in the frequency domain, G the loop linearised at the first pose",
+                      f"the whole record in the frequency domain, G the loop linearised at {POSES} poses of the "
+                      "target, the corrections blended by the mean crank angle",
             "mu": MU, "measured": measured, "file": "compensated_table.csv", "rows": int(self.table.t.size),
             "iterations": self.iterations, "within_limits": self.within_limits,
             "limits": limits_report(self.checks), "correction_s": self.correction_s, "play_s": self.play_s,
