@@ -13,10 +13,10 @@ for p in quake_elcentro_horizontal quake_elcentro_horizontal_fast quake_elcentro
     run quake check --problem "problems/$p.toml"
 done
 run quake fit --problem problems/quake_elcentro_horizontal_fast.toml
-run quake check --problem problems/quake_elcentro_vertical.toml --out /tmp/pbq   # the table playback_quake plays
-run playback /tmp/pbq/crank_table.csv --problem problems/quake_elcentro_vertical.toml --compare-feedforward \
+# the two playbacks play the vertical check's table (written above, git-ignored)
+run playback results/quake_elcentro_vertical/crank_table.csv --problem problems/quake_elcentro_vertical.toml --compare-feedforward \
     --out results/playback_quake
-run playback /tmp/pbq/crank_table.csv --problem problems/quake_elcentro_vertical.toml --servo-period 0.004 \
+run playback results/quake_elcentro_vertical/crank_table.csv --problem problems/quake_elcentro_vertical.toml --servo-period 0.004 \
     --mass-error 0.2 --compensate 3 --out results/playback_compensate   # issue 22's case, compensated
 run quake survey --problem problems/survey_catalogue.toml --out results/survey_shipped --workers 2
 run optimise problems/excitation.toml                           # results/excitation/
