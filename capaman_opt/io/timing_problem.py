@@ -179,6 +179,11 @@ def from_problem(problem: Any, model: Model | None = None) -> tuple[TimingProble
     spacing = {"grid_points": tm["grid_points"], "samples_per_segment": tm["samples_per_segment"]}
     tr = _placed(problem, lambda: Transcription(**spacing, **sv))
     limits = problem.limits.planned()  # the feedback reserve is kept free of the plan
+    if limits.continuous_torque is not None:  # a check on the result would fail where the plan ignored it
+        raise problem.source.error(
+            "limits", "continuous_torque_Nm", "optimise does not plan for the RMS (continuous) torque; it is "
+            "checked by simulate, quake check and fit, and surveys (kind = \"min_torque_squared\" lowers it)",
+        )  # fmt: skip
     if model is None:
         model = Model(problem.robot, problem.payload, problem.load)
     obj = _placed(problem, lambda: Objective(kind, wt, wq))

@@ -177,6 +177,8 @@ def test_not_converged_exits_3_and_force_writes_optimal_false(tmp_path: Path, ca
         ('[objective]\nkind = "fastest"\n', "'fastest' is not allowed"),
         ('[objective]\nkind = "min_time"\n[timing]\ngrid_point = 100\n', "did you mean 'grid_points'"),
         ('[objective]\nkind = "min_peak_torque"\n', "needs [timing] duration_s or max_duration_s"),
+        ('continuous_torque_Nm = 0.5\n[objective]\nkind = "min_time"\n', "optimise does not plan for the RMS"),
+        ("feedback_reserve = 1\n[objective]\nkind = \"min_time\"\n", "0 <= r < 1, got 1"),
     ],
 )
 def test_malformed_problem_exits_2(tmp_path: Path, capsys, extra: str, match: str) -> None:
