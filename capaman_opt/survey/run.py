@@ -278,7 +278,8 @@ class SurveyResult:
                 continue
             least = ", ".join(f"{k} {_g(v)}" for k, v in e["least"].items())
             out.append(f"  least {label} for a share feasible at L = {_g(sz['length_scale'])}: {least} "
-                       f"(now {_g(e['limit_now'])}; {e['candidates']} of {sz['sets_checked']} sets need only this)")
+                       f"({'now ' + _g(e['limit_now']) if e['limit_now'] is not None else 'none set now'}; "
+                       f"{e['candidates']} of {sz['sets_checked']} sets need only this)")
         if any(r.get("max_length_scale_is_bound") for r in self.rows):
             out.append("  ≥: feasible at the search's bound (max L 10): the record allows at least this scale")
         return [*out, f"  wrote {d}/: {', '.join(self.doc['files'])}"]
