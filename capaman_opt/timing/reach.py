@@ -110,8 +110,57 @@ class Stages:
     ub: np.ndarray
 
 
+def _normalise(p: np.ndarray, q: np.ndarray, s: np.ndarray) -> None:
+    """Scale rows to max(|p|, |q|) = 1 in place, coefficients below ``ZERO`` set to 0."""
+    nrm = np.maximum(np.abs(p), np.abs(q))
+    nz = nrm > 0
+    p[nz], q[nz], s[nz] = p[nz] / nrm[nz], q[nz] / nrm[nz], s[nz] / nrm[nz]
+    p[np.abs(p) < ZERO], q[np.abs(q) < ZERO] = 0.0, 0.0
+
+
+def _uniform(families: list[Family], ip: np.ndarray, n: int) -> list[int] | None:
+    """Points per interval of each family when every family has the same number on every interval,
+    laid out interval by interval (the grids of ``path_nlp``: then no sort is needed); else None."""
+    counts = []
+    for f in families:
+        k, rem = divmod(len(f.points), n)
+        if rem or not np.array_equal(ip[f.points], np.repeat(np.arange(n), k)):
+            return None
+        counts.append(k)
+    return counts
+
+
+def _stages_uniform(families: list[Family], counts: list[int], n: int, lb: np.ndarray, ub: np.ndarray) -> Stages:
+    """``stages`` on a uniform layout: the rows of a point, one per crank, side by side, and the copies
+    one direction across cranks (cranks that move alike) merged into the tightest, without a sort."""
+    blocks = []
+    for f, k in zip(families, counts, strict=True):
+        for sign, bound in ((1.0, f.hi), (-1.0, f.lo)):
+            if np.isfinite(bound):
+                p, q, s = sign * f.u, sign * f.w, sign * (bound - f.gamma)  # (n k, 3)
+                _normalise(p, q, s)
+                keep = np.ones(p.shape, bool)
+                for j in range(1, p.shape[1]):
+                    for i in range(j):
+                        same = keep[:, i] & keep[:, j] & (np.abs(p[:, j] - p[:, i]) < SAME) & (
+                            np.abs(q[:, j] - q[:, i]) < SAME)  # fmt: skip
+                        s[:, i] = np.where(same, np.minimum(s[:, i], s[:, j]), s[:, i])
+                        keep[:, j] &= ~same
+                blocks.append(tuple(a.reshape(n, 3 * k) for a in (p, q, s, keep)))
+    if not blocks:
+        z = np.zeros((n, 1))
+        return Stages(z, z.copy(), np.full((n, 1), BIG), lb, ub)
+    P, Q, S, K = (np.hstack([b[j] for b in blocks]) for j in range(4))
+    P, Q, S, K = _pack(K, P, Q, S, fill=0.0)
+    S = np.where(K, S, BIG)
+    return Stages(P, Q, S, np.asarray(lb, float), np.minimum(np.asarray(ub, float), BIG))
+
+
 def stages(families: list[Family], ip: np.ndarray, n: int, lb: np.ndarray, ub: np.ndarray) -> Stages:
     """The half-planes of every interval from the limit families (each finite bound is one)."""
+    counts = _uniform(families, ip, n)
+    if counts is not None:
+        return _stages_uniform(families, counts, n, lb, ub)
     iv, p, q, s = [], [], [], []
     for f in families:
         rows_i = np.repeat(ip[f.points], 3).reshape(-1, 3)
@@ -125,10 +174,7 @@ def stages(families: list[Family], ip: np.ndarray, n: int, lb: np.ndarray, ub: n
         z = np.zeros((n, 1))
         return Stages(z, z.copy(), np.full((n, 1), BIG), lb, ub)
     iv, p, q, s = (np.concatenate(x) for x in (iv, p, q, s))
-    nrm = np.maximum(np.abs(p), np.abs(q))
-    nz = nrm > 0
-    p[nz], q[nz], s[nz] = p[nz] / nrm[nz], q[nz] / nrm[nz], s[nz] / nrm[nz]
-    p[np.abs(p) < ZERO], q[np.abs(q) < ZERO] = 0.0, 0.0
+    _normalise(p, q, s)
     # One row per direction and interval, the tightest (cranks that move alike give each row three times).
     key = np.round(np.stack([p, q]) / SAME).astype(np.int64)
     order = np.lexsort((s, key[1], key[0], iv))
