@@ -34,7 +34,11 @@ MAX_ITER = 80
 CHUNK = 512  # rows a call of the compiled tridiagonal sweeps
 MU0 = 0.1  # start complementarity, relative to the time per row
 CENTRAL = 1e-6  # no complementarity product below this fraction of their mean (after a step)
-NEAR = 0.03  # rows within this fraction of b of their bound at the start enter the interior point
+NEAR = 0.03  # rows within this fraction of b of their bound at the start enter the interior point ...
+# ... on grids of up to NEAR_N intervals; on finer grids the fraction falls as 1 / N: the optimum departs from the
+# greedy profile by about the zig-zag of the greedy profile, which shrinks with the interval (measured: the bench
+# paths need 0.03 at N = 200 to close in one round, 0.005 at N = 1000). A row the result breaks is added anyway.
+NEAR_N = 200
 SHRINK = 0.999  # the start: the greedy profile scaled into the interior of the rows
 
 
@@ -200,8 +204,9 @@ def take(R: Rows, keep: np.ndarray) -> Rows:
 def least_time(st: Stages, c: np.ndarray, fixed: np.ndarray, start: np.ndarray) -> ChainResult:
     """The least-time b on the grid (see the module docstring).
 
-    Only the rows within ``NEAR`` of binding at the start enter the interior point (most
-    rows are far from their bounds, and the iterations cost what the rows do); every row
+    Only the rows within ``NEAR`` (less on grids finer than ``NEAR_N``) of binding at the start
+    enter the interior point (most rows are far from their bounds, and the iterations cost what
+    the rows do); every row
     is checked at its result, and rows it breaks are added (three rounds at most).
 
     Parameters
@@ -215,7 +220,8 @@ def least_time(st: Stages, c: np.ndarray, fixed: np.ndarray, start: np.ndarray) 
     x0 = np.where(fixed, 0.0, start)
     size = (x0[:-1] + x0[1:])[:, None] + 1e-300  # how far b may move, about
     slack = every.s - every.gx(x0)
-    keep = every.m & ((slack <= NEAR * size) | (every.s == 0))  # b >= 0 always: it keeps sqrt(b) defined
+    near = NEAR * min(1.0, NEAR_N / len(c))
+    keep = every.m & ((slack <= near * size) | (every.s == 0))  # b >= 0 always: it keeps sqrt(b) defined
     its = 0
     for _ in range(3):
         res = _ipm(take(every, keep), c, fixed, x0)
