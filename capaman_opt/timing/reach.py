@@ -26,6 +26,7 @@ VM without a compiler) that run chunk by chunk, so one library serves every grid
 from __future__ import annotations
 
 import functools
+import threading
 from dataclasses import dataclass
 
 import casadi as ca
@@ -267,17 +268,47 @@ def _kernels(width: int, jit: bool) -> tuple[ca.Function, ca.Function]:
     return compiled.compile_function(back.mapaccum(CHUNK)), compiled.compile_function(fwd.mapaccum(CHUNK))
 
 
+class _Buffers(threading.local):
+    """Per thread, a Function's evaluation buffer bound once to arrays of its input and output shapes:
+    a sweep calls its Function tens of times per solve, and making the buffer is most of a call."""
+
+    def __init__(self) -> None:
+        self.by_fun: dict[int, tuple] = {}
+
+    def get(self, fun: ca.Function, chunk: int) -> tuple:
+        got = self.by_fun.get(id(fun))
+        if got is None or got[0] is not fun:
+            state = np.zeros(fun.size1_in(0))
+            data = np.zeros((chunk, fun.size1_in(1)))
+            out = np.zeros((chunk, fun.size1_out(0)))
+            buf, trigger = fun.buffer()
+            buf.set_arg(0, memoryview(state))
+            buf.set_arg(1, memoryview(data))
+            buf.set_res(0, memoryview(out))
+            got = (fun, buf, trigger, state, data, out)
+            self.by_fun[id(fun)] = got
+        return got
+
+
+_BUFFERS = _Buffers()
+
+
 def sweep(fun: ca.Function, state: np.ndarray, data: np.ndarray, chunk: int = CHUNK) -> np.ndarray:
     """Run a sweep (``fun``: ``mapaccum`` over ``chunk`` stages) over the rows of ``data`` in order
     (zero rows pad the last chunk; their results are dropped)."""
     n = len(data)
-    padded = np.zeros((n + (-n) % chunk, data.shape[1]))
-    padded[:n] = data
-    out = np.empty((len(padded), len(state)))
-    for j in range(0, len(padded), chunk):
-        out[j : j + chunk] = compiled.buffer_call(fun, [state, padded[j : j + chunk]], chunk)[0]
-        state = out[j + chunk - 1]
-    return out[:n]
+    _, _, trigger, st, buf_in, buf_out = _BUFFERS.get(fun, chunk)
+    out = np.empty((n, len(state)))
+    st[:] = state
+    for j in range(0, n, chunk):
+        k = min(chunk, n - j)
+        buf_in[:k] = data[j : j + k]
+        if k < chunk:
+            buf_in[k:] = 0.0
+        trigger()
+        out[j : j + k] = buf_out[:k]
+        st[:] = buf_out[k - 1]
+    return out
 
 
 def width_for(n: int) -> int:
