@@ -215,8 +215,15 @@ def projections(st: Stages) -> tuple[np.ndarray, ...]:
     jlo = np.max(np.where(yo & (q < 0), ry, -BIG), axis=1)
     bad = np.any((p == 0) & (q == 0) & (s < -EMPTY_TOL * (1 + np.abs(s))), axis=1)
     both = (p != 0) & (q != 0)
-    p1, q1, s1, k1 = _pack(both & (q > 0), p, q, s, fill=0.0)
-    p2, q2, s2, k2 = _pack(both & (q < 0), p, q, s, fill=0.0)
+    up, down = both & (q > 0), both & (q < 0)
+    # The polygon is convex: its projection on b_i is [lpre, hpre] as found so far wherever some b_i+1 meets
+    # its rows at both ends. Only the other intervals need the pairs (their cost is the pass's largest part).
+    need = ~(_meets(p, q, s, up, down, hpre) & _meets(p, q, s, up, down, lpre))
+    if not need.any():
+        return lpre, hpre, jlo, jhi, bad
+    p, q, s, up, down = p[need], q[need], s[need], up[need], down[need]
+    p1, q1, s1, k1 = _pack(up, p, q, s, fill=0.0)
+    p2, q2, s2, k2 = _pack(down, p, q, s, fill=0.0)
     # (-q2) * row1 + q1 * row2 eliminates b_i+1: e b_i <= f.
     e = q1[:, :, None] * p2[:, None, :] - q2[:, None, :] * p1[:, :, None]
     f = q1[:, :, None] * s2[:, None, :] - q2[:, None, :] * s1[:, :, None]
@@ -224,10 +231,18 @@ def projections(st: Stages) -> tuple[np.ndarray, ...]:
     flat = np.abs(e) < ZERO
     with np.errstate(divide="ignore", invalid="ignore"):
         r = f / e
-    hpre = np.minimum(hpre, np.min(np.where(pair & ~flat & (e > 0), r, BIG), axis=(1, 2)))
-    lpre = np.maximum(lpre, np.max(np.where(pair & ~flat & (e < 0), r, -BIG), axis=(1, 2)))
-    bad |= np.any(pair & flat & (f < -EMPTY_TOL * (1 + np.abs(f))), axis=(1, 2))
+    hpre[need] = np.minimum(hpre[need], np.min(np.where(pair & ~flat & (e > 0), r, BIG), axis=(1, 2)))
+    lpre[need] = np.maximum(lpre[need], np.max(np.where(pair & ~flat & (e < 0), r, -BIG), axis=(1, 2)))
+    bad[need] |= np.any(pair & flat & (f < -EMPTY_TOL * (1 + np.abs(f))), axis=(1, 2))
     return lpre, hpre, jlo, jhi, bad
+
+
+def _meets(p: np.ndarray, q: np.ndarray, s: np.ndarray, up: np.ndarray, down: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Per interval, whether some b_i+1 meets its rows in both b_i and b_i+1 (``up``: q > 0, bounds on
+    b_i+1 from above; ``down``: from below) at b_i = x."""
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        y = (s - p * x[:, None]) / q
+    return np.max(np.where(down, y, -np.inf), axis=1) <= np.min(np.where(up, y, np.inf), axis=1)
 
 
 # ---------------------------------------------------------------------- the sweeps
