@@ -288,10 +288,10 @@ class _Buffers(threading.local):
     a sweep calls its Function tens of times per solve, and making the buffer is most of a call."""
 
     def __init__(self) -> None:
-        self.by_fun: dict[int, tuple] = {}
+        self.by_fun: dict[tuple[int, int], tuple] = {}
 
     def get(self, fun: ca.Function, chunk: int) -> tuple:
-        got = self.by_fun.get(id(fun))
+        got = self.by_fun.get((id(fun), chunk))
         if got is None or got[0] is not fun:
             state = np.zeros(fun.size1_in(0))
             data = np.zeros((chunk, fun.size1_in(1)))
@@ -301,7 +301,7 @@ class _Buffers(threading.local):
             buf.set_arg(1, memoryview(data))
             buf.set_res(0, memoryview(out))
             got = (fun, buf, trigger, state, data, out)
-            self.by_fun[id(fun)] = got
+            self.by_fun[(id(fun), chunk)] = got
         return got
 
 
