@@ -26,6 +26,7 @@ VM without a compiler) that run chunk by chunk, so one library serves every grid
 from __future__ import annotations
 
 import functools
+import threading
 from dataclasses import dataclass
 
 import casadi as ca
@@ -110,8 +111,57 @@ class Stages:
     ub: np.ndarray
 
 
+def _normalise(p: np.ndarray, q: np.ndarray, s: np.ndarray) -> None:
+    """Scale rows to max(|p|, |q|) = 1 in place, coefficients below ``ZERO`` set to 0."""
+    nrm = np.maximum(np.abs(p), np.abs(q))
+    nz = nrm > 0
+    p[nz], q[nz], s[nz] = p[nz] / nrm[nz], q[nz] / nrm[nz], s[nz] / nrm[nz]
+    p[np.abs(p) < ZERO], q[np.abs(q) < ZERO] = 0.0, 0.0
+
+
+def _uniform(families: list[Family], ip: np.ndarray, n: int) -> list[int] | None:
+    """Points per interval of each family when every family has the same number on every interval,
+    laid out interval by interval (the grids of ``path_nlp``: then no sort is needed); else None."""
+    counts = []
+    for f in families:
+        k, rem = divmod(len(f.points), n)
+        if rem or not np.array_equal(ip[f.points], np.repeat(np.arange(n), k)):
+            return None
+        counts.append(k)
+    return counts
+
+
+def _stages_uniform(families: list[Family], counts: list[int], n: int, lb: np.ndarray, ub: np.ndarray) -> Stages:
+    """``stages`` on a uniform layout: the rows of a point, one per crank, side by side, and the copies
+    one direction across cranks (cranks that move alike) merged into the tightest, without a sort."""
+    blocks = []
+    for f, k in zip(families, counts, strict=True):
+        for sign, bound in ((1.0, f.hi), (-1.0, f.lo)):
+            if np.isfinite(bound):
+                p, q, s = sign * f.u, sign * f.w, sign * (bound - f.gamma)  # (n k, 3)
+                _normalise(p, q, s)
+                keep = np.ones(p.shape, bool)
+                for j in range(1, p.shape[1]):
+                    for i in range(j):
+                        same = keep[:, i] & keep[:, j] & (np.abs(p[:, j] - p[:, i]) < SAME) & (
+                            np.abs(q[:, j] - q[:, i]) < SAME)  # fmt: skip
+                        s[:, i] = np.where(same, np.minimum(s[:, i], s[:, j]), s[:, i])
+                        keep[:, j] &= ~same
+                blocks.append(tuple(a.reshape(n, 3 * k) for a in (p, q, s, keep)))
+    if not blocks:
+        z = np.zeros((n, 1))
+        return Stages(z, z.copy(), np.full((n, 1), BIG), lb, ub)
+    P, Q, S, K = (np.hstack([b[j] for b in blocks]) for j in range(4))
+    P, Q, S, K = _pack(K, P, Q, S, fill=0.0)
+    S = np.where(K, S, BIG)
+    return Stages(P, Q, S, np.asarray(lb, float), np.minimum(np.asarray(ub, float), BIG))
+
+
 def stages(families: list[Family], ip: np.ndarray, n: int, lb: np.ndarray, ub: np.ndarray) -> Stages:
     """The half-planes of every interval from the limit families (each finite bound is one)."""
+    counts = _uniform(families, ip, n)
+    if counts is not None:
+        return _stages_uniform(families, counts, n, lb, ub)
     iv, p, q, s = [], [], [], []
     for f in families:
         rows_i = np.repeat(ip[f.points], 3).reshape(-1, 3)
@@ -125,10 +175,7 @@ def stages(families: list[Family], ip: np.ndarray, n: int, lb: np.ndarray, ub: n
         z = np.zeros((n, 1))
         return Stages(z, z.copy(), np.full((n, 1), BIG), lb, ub)
     iv, p, q, s = (np.concatenate(x) for x in (iv, p, q, s))
-    nrm = np.maximum(np.abs(p), np.abs(q))
-    nz = nrm > 0
-    p[nz], q[nz], s[nz] = p[nz] / nrm[nz], q[nz] / nrm[nz], s[nz] / nrm[nz]
-    p[np.abs(p) < ZERO], q[np.abs(q) < ZERO] = 0.0, 0.0
+    _normalise(p, q, s)
     # One row per direction and interval, the tightest (cranks that move alike give each row three times).
     key = np.round(np.stack([p, q]) / SAME).astype(np.int64)
     order = np.lexsort((s, key[1], key[0], iv))
@@ -168,8 +215,15 @@ def projections(st: Stages) -> tuple[np.ndarray, ...]:
     jlo = np.max(np.where(yo & (q < 0), ry, -BIG), axis=1)
     bad = np.any((p == 0) & (q == 0) & (s < -EMPTY_TOL * (1 + np.abs(s))), axis=1)
     both = (p != 0) & (q != 0)
-    p1, q1, s1, k1 = _pack(both & (q > 0), p, q, s, fill=0.0)
-    p2, q2, s2, k2 = _pack(both & (q < 0), p, q, s, fill=0.0)
+    up, down = both & (q > 0), both & (q < 0)
+    # The polygon is convex: its projection on b_i is [lpre, hpre] as found so far wherever some b_i+1 meets
+    # its rows at both ends. Only the other intervals need the pairs (their cost is the pass's largest part).
+    need = ~(_meets(p, q, s, up, down, hpre) & _meets(p, q, s, up, down, lpre))
+    if not need.any():
+        return lpre, hpre, jlo, jhi, bad
+    p, q, s, up, down = p[need], q[need], s[need], up[need], down[need]
+    p1, q1, s1, k1 = _pack(up, p, q, s, fill=0.0)
+    p2, q2, s2, k2 = _pack(down, p, q, s, fill=0.0)
     # (-q2) * row1 + q1 * row2 eliminates b_i+1: e b_i <= f.
     e = q1[:, :, None] * p2[:, None, :] - q2[:, None, :] * p1[:, :, None]
     f = q1[:, :, None] * s2[:, None, :] - q2[:, None, :] * s1[:, :, None]
@@ -177,10 +231,18 @@ def projections(st: Stages) -> tuple[np.ndarray, ...]:
     flat = np.abs(e) < ZERO
     with np.errstate(divide="ignore", invalid="ignore"):
         r = f / e
-    hpre = np.minimum(hpre, np.min(np.where(pair & ~flat & (e > 0), r, BIG), axis=(1, 2)))
-    lpre = np.maximum(lpre, np.max(np.where(pair & ~flat & (e < 0), r, -BIG), axis=(1, 2)))
-    bad |= np.any(pair & flat & (f < -EMPTY_TOL * (1 + np.abs(f))), axis=(1, 2))
+    hpre[need] = np.minimum(hpre[need], np.min(np.where(pair & ~flat & (e > 0), r, BIG), axis=(1, 2)))
+    lpre[need] = np.maximum(lpre[need], np.max(np.where(pair & ~flat & (e < 0), r, -BIG), axis=(1, 2)))
+    bad[need] |= np.any(pair & flat & (f < -EMPTY_TOL * (1 + np.abs(f))), axis=(1, 2))
     return lpre, hpre, jlo, jhi, bad
+
+
+def _meets(p: np.ndarray, q: np.ndarray, s: np.ndarray, up: np.ndarray, down: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Per interval, whether some b_i+1 meets its rows in both b_i and b_i+1 (``up``: q > 0, bounds on
+    b_i+1 from above; ``down``: from below) at b_i = x."""
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        y = (s - p * x[:, None]) / q
+    return np.max(np.where(down, y, -np.inf), axis=1) <= np.min(np.where(up, y, np.inf), axis=1)
 
 
 # ---------------------------------------------------------------------- the sweeps
@@ -221,17 +283,47 @@ def _kernels(width: int, jit: bool) -> tuple[ca.Function, ca.Function]:
     return compiled.compile_function(back.mapaccum(CHUNK)), compiled.compile_function(fwd.mapaccum(CHUNK))
 
 
+class _Buffers(threading.local):
+    """Per thread, a Function's evaluation buffer bound once to arrays of its input and output shapes:
+    a sweep calls its Function tens of times per solve, and making the buffer is most of a call."""
+
+    def __init__(self) -> None:
+        self.by_fun: dict[tuple[int, int], tuple] = {}
+
+    def get(self, fun: ca.Function, chunk: int) -> tuple:
+        got = self.by_fun.get((id(fun), chunk))
+        if got is None or got[0] is not fun:
+            state = np.zeros(fun.size1_in(0))
+            data = np.zeros((chunk, fun.size1_in(1)))
+            out = np.zeros((chunk, fun.size1_out(0)))
+            buf, trigger = fun.buffer()
+            buf.set_arg(0, memoryview(state))
+            buf.set_arg(1, memoryview(data))
+            buf.set_res(0, memoryview(out))
+            got = (fun, buf, trigger, state, data, out)
+            self.by_fun[(id(fun), chunk)] = got
+        return got
+
+
+_BUFFERS = _Buffers()
+
+
 def sweep(fun: ca.Function, state: np.ndarray, data: np.ndarray, chunk: int = CHUNK) -> np.ndarray:
     """Run a sweep (``fun``: ``mapaccum`` over ``chunk`` stages) over the rows of ``data`` in order
     (zero rows pad the last chunk; their results are dropped)."""
     n = len(data)
-    padded = np.zeros((n + (-n) % chunk, data.shape[1]))
-    padded[:n] = data
-    out = np.empty((len(padded), len(state)))
-    for j in range(0, len(padded), chunk):
-        out[j : j + chunk] = compiled.buffer_call(fun, [state, padded[j : j + chunk]], chunk)[0]
-        state = out[j + chunk - 1]
-    return out[:n]
+    _, _, trigger, st, buf_in, buf_out = _BUFFERS.get(fun, chunk)
+    out = np.empty((n, len(state)))
+    st[:] = state
+    for j in range(0, n, chunk):
+        k = min(chunk, n - j)
+        buf_in[:k] = data[j : j + k]
+        if k < chunk:
+            buf_in[k:] = 0.0
+        trigger()
+        out[j : j + k] = buf_out[:k]
+        st[:] = buf_out[k - 1]
+    return out
 
 
 def width_for(n: int) -> int:
