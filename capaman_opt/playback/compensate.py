@@ -32,6 +32,7 @@ model's evaluation of its angles).
 
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass
 
@@ -175,8 +176,6 @@ class LoopInverse:
         _, fd = plant_of(model, st)
         rotor = st.drive.reflected_inertia if st.drive.inertia_feedforward else None
         fd_ff = forward_dynamics(model, rotor) if st.feedforward else None
-        fr = st.friction
-        slope = np.asarray(fr.viscous_Nms) + np.asarray(fr.coulomb_Nm) / fr.omega_eps_radps
         n = target.shape[0]
         self.n_fft = int(next_fast_len(int(n * (1 + _PAD)), real=True))
         freqs = np.fft.rfftfreq(self.n_fft, st.servo_period_s)
@@ -191,11 +190,12 @@ class LoopInverse:
         self.g_plus = []
         for a0 in self.poses:
             ff = plant_matrices(fd_ff, a0) if fd_ff is not None else None
-            g = reference_response(fd, a0, gains, st.servo_period_s, freqs, ff, st.delay, slope, deriv)
+            g = reference_response(fd, a0, gains, st.servo_period_s, freqs, ff, st.delay, st.friction.slope, deriv)
             gh = np.conj(np.swapaxes(g, 1, 2))
             self.g_plus.append(q[:, None, None] * np.linalg.solve(gh @ g + MU**2 * np.eye(3)[None], gh))
 
-    def weights(self) -> np.ndarray:
+    @functools.cached_property
+    def blend(self) -> np.ndarray:
         """(POSES, N) blend of the poses' corrections at each tick (linear in the mean crank angle)."""
         k, s = self.knots, self.s
         w = np.zeros((k.size, s.size))
@@ -215,7 +215,7 @@ class LoopInverse:
     def apply(self, e: np.ndarray) -> np.ndarray:
         """(N, 3) reference correction (rad) for the (N, 3) angle error at the ticks."""
         spec = np.fft.rfft(e, n=self.n_fft, axis=0)
-        w = self.weights()
+        w = self.blend
         out = np.zeros_like(e)
         for wp, gp in zip(w, self.g_plus, strict=True):
             out += wp[:, None] * np.fft.irfft(np.einsum("fij,fj->fi", gp, spec), n=self.n_fft, axis=0)[: e.shape[0]]

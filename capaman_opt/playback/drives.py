@@ -84,6 +84,12 @@ class Friction:
         """True when any coefficient is non-zero."""
         return any(self.coulomb_Nm) or any(self.viscous_Nms)
 
+    @property
+    def slope(self) -> np.ndarray:
+        """(3,) d tau_f / d alpha_dot at rest (N m s/rad): c_v + c_c / omega_eps, the damping the linearised
+        loop sees."""
+        return np.asarray(self.viscous_Nms) + np.asarray(self.coulomb_Nm) / self.omega_eps_radps
+
 
 @dataclass(frozen=True)
 class Drive:

@@ -417,20 +417,25 @@ def plant_of(model: Model, st: PlaybackSettings) -> tuple[Model, ForwardDynamics
     return plant, forward_dynamics(plant, st.drive.reflected_inertia)
 
 
+def crank_inertia(fd: ForwardDynamics, alpha0: np.ndarray) -> np.ndarray:
+    """(3,) the plant's effective crank inertias at the pose ``alpha0`` (the diagonal of its mass matrix, the
+    rotor included): what the default gains and the substep count are made of."""
+    return np.diag(np.array(fd.mass(alpha0)))
+
+
 def gains_of(fd: ForwardDynamics, st: PlaybackSettings, alpha0: np.ndarray) -> Gains:
     """The gains in use: the settings', the missing ones from the bandwidth and the plant's effective crank
-    inertias at the first pose ``alpha0`` (the diagonal of its mass matrix, the rotor included)."""
-    return st.gains(np.diag(np.array(fd.mass(alpha0))))
+    inertias at the first pose ``alpha0`` (``crank_inertia``)."""
+    return st.gains(crank_inertia(fd, alpha0))
 
 
 def _setup(model: Model, st: PlaybackSettings, ref: Trajectory, tau_table: np.ndarray, limits: Limits | None) -> _Setup:
     """The plant, its gains and loop parameters; refuses a loop that is unstable at the servo period."""
     plant, fd = plant_of(model, st)
-    inertia = np.diag(np.array(fd.mass(ref.alpha[0])))
-    gains = gains_of(fd, st, ref.alpha[0])
+    inertia = crank_inertia(fd, ref.alpha[0])
+    gains = st.gains(inertia)
     fr = st.friction
-    slope = np.asarray(fr.viscous_Nms) + np.asarray(fr.coulomb_Nm) / fr.omega_eps_radps
-    lin = closed_loop(fd, ref.alpha[0], gains, st.servo_period_s, st.delay, damping=slope)
+    lin = closed_loop(fd, ref.alpha[0], gains, st.servo_period_s, st.delay, damping=fr.slope)
     if not lin.spectral_radius < 1.0:
         raise InfeasibleError(
             f"the drive loop is unstable at servo_period_s = {st.servo_period_s:g} s"
