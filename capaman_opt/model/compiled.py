@@ -249,6 +249,29 @@ def _start_build(source: str, lib: Path, flags: tuple[str, ...]) -> tuple:
     return proc, tmp, out
 
 
+def compile_source(name: str, source: str) -> Path | None:
+    """A hand-written C source compiled into a shared library in the cache (as the Functions' are:
+    keyed by the source, the compiler and the flags; built once per machine), for ``ctypes``.
+
+    Returns
+    -------
+    The library's path; None when compiling is off or failed (said once, as a warning).
+    """
+    if not enabled():
+        return None
+    h = hashlib.sha256(source.encode())
+    for part in (_compiler_id(), " ".join(FLAGS)):
+        h.update(b"\0")
+        h.update(part.encode())
+    lib = cache_dir() / f"{name}_{h.hexdigest()[:24]}.so"
+    if not lib.is_file():
+        errors = _build_all([(lib, source, "-O2")])
+        if lib in errors:
+            _warn_once(f"compiling {name} failed ({errors[lib][:200]})")
+            return None
+    return lib
+
+
 def cached(fun: ca.Function, opt: str = "-O2", reverse: bool = False) -> ca.Function | None:
     """The compiled Function if its library is already in the cache, else None (nothing is compiled)."""
     if not enabled():

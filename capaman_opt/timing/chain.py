@@ -14,8 +14,10 @@ So the optimum of
 (the NLP of ``path_nlp`` for min_time, exactly) is found by Mehrotra's predictor-corrector
 method from the greedy profile, shrunk into the interior. Every row touches two neighbouring
 nodes and every term of the objective too, so each Newton system reduces to a tridiagonal
-one: O(N) per iteration (a compiled Thomas sweep, chunk by chunk like ``reach``), 10-20
-iterations to a duality gap below 1e-12 of the time.
+one: O(N) per iteration, 10-20 iterations to a duality gap below 1e-12 of the time. The
+iterations run compiled from C (``native.chain_ipm``: the same steps, ~5x faster than NumPy's
+~100 array operations an iteration); without a C compiler in NumPy, with a compiled Thomas
+sweep chunk by chunk like ``reach``'s.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ import casadi as ca
 import numpy as np
 
 from capaman_opt.model import compiled
+from capaman_opt.timing import native
 from capaman_opt.timing.reach import BIG, Stages, sweep
 
 GAP = 1e-12  # duality gap, relative to the time: the optimum's time is exact to this
@@ -224,7 +227,7 @@ def least_time(st: Stages, c: np.ndarray, fixed: np.ndarray, start: np.ndarray) 
     keep = every.m & ((slack <= near * size) | (every.s == 0))  # b >= 0 always: it keeps sqrt(b) defined
     its = 0
     for _ in range(3):
-        res = _ipm(take(every, keep), c, fixed, x0)
+        res = _ipm(every, keep, c, fixed, x0)
         its += res.iterations
         broken = every.m & ~keep & (every.gx(res.b) - every.s > 1e-12 * (size + np.abs(every.s)))
         if not res.converged or not broken.any():
@@ -235,13 +238,32 @@ def least_time(st: Stages, c: np.ndarray, fixed: np.ndarray, start: np.ndarray) 
     return res
 
 
-def _ipm(R: Rows, c: np.ndarray, fixed: np.ndarray, start: np.ndarray) -> ChainResult:
-    """Mehrotra's predictor-corrector on the rows R from the start (shrunk into their interior)."""
-    mk = R.m.astype(float)
-    pad = 1.0 - mk  # the padding entries hold lam = 0 (and never move)
+def _ipm(every: Rows, keep: np.ndarray, c: np.ndarray, fixed: np.ndarray, start: np.ndarray) -> ChainResult:
+    """Mehrotra's predictor-corrector on the rows of ``every`` where ``keep``, from the start (shrunk into
+    their interior): compiled (``native``: the same steps, the rows listed interval by interval) when
+    it is, else in NumPy."""
     # Off zero where the greedy profile touches it (a zig-zag next to a rest point can): sqrt(b) there would
     # stall every step. Rows this breaks start at a small slack and are driven to feasibility.
     floor = 1e-3 * float(np.median(start[~fixed])) if np.any(~fixed) else 0.0
+    lib = native.library()
+    if lib is None:
+        return _ipm_numpy(take(every, keep), c, fixed, start, floor)
+    n = len(c)
+    idx = np.flatnonzero(keep)  # row-major: interval by interval
+    at = np.zeros(n + 1, np.int32)
+    np.cumsum(np.count_nonzero(keep, axis=1), out=at[1:])
+    p, q, s = (a.ravel()[idx] for a in (every.p, every.q, every.s))
+    x, out = np.array(start, dtype=float), np.zeros(4)
+    if lib.chain_ipm(n, at, p, q, s, native.f64(c), native.f64(fixed), x, floor, SHRINK, MU0, GAP, CENTRAL,
+                     MAX_ITER, out) != 0:  # fmt: skip
+        raise MemoryError("chain interior point: out of memory")
+    return ChainResult(x, float(out[0]), int(out[3]), bool(out[2]), float(out[1]))
+
+
+def _ipm_numpy(R: Rows, c: np.ndarray, fixed: np.ndarray, start: np.ndarray, floor: float) -> ChainResult:
+    """``_ipm`` in NumPy."""
+    mk = R.m.astype(float)
+    pad = 1.0 - mk  # the padding entries hold lam = 0 (and never move)
     x = np.where(fixed, 0.0, np.maximum(SHRINK * start, floor))
     scale = max(float(np.max(np.abs(x))), 1.0)
     z = np.where(R.m, np.maximum(R.s - R.gx(x), 1e-6 * scale), 1.0)  # rows the start breaks: driven to them

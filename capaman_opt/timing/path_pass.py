@@ -27,7 +27,7 @@ import numpy as np
 from capaman_opt import nlp
 from capaman_opt.limits import Limits
 from capaman_opt.nlp import Progress
-from capaman_opt.timing import chain, reach
+from capaman_opt.timing import chain, native, reach
 from capaman_opt.timing.constraints import fill_bounds, row_bounds
 from capaman_opt.timing.method import RowTable, Solution
 from capaman_opt.timing.path_nlp import row_points
@@ -145,10 +145,11 @@ def least_time(pg: PassGrid, peak: float | None = None) -> LeastTime:
 
 
 def _kernels_ready() -> float:
-    """Load the compiled sweeps (once per process); the time it took (s)."""
+    """Load the compiled pass (``native``), else the CasADi sweeps, once per process; the time it took (s)."""
     t0 = time.perf_counter()
-    reach.kernels(reach.width_for(39))  # torque and acceleration at 3 points, speed at 1, 3 cranks: <= 39 rows
-    chain.kernels()
+    if native.library() is None:
+        reach.kernels(reach.width_for(39))  # torque and acceleration at 3 points, speed at 1, 3 cranks: <= 39 rows
+        chain.kernels()
     return time.perf_counter() - t0
 
 

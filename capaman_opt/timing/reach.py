@@ -19,8 +19,10 @@ add b_i and b_i+1 with one sign (the midpoint speed; rows next to a crank at res
 greedy profile can zig-zag and lose up to ~3e-4 of the time: ``chain`` finishes from it to the
 exact optimum. The controllable sets also tell where no timing exists (an empty set).
 
-Both sweeps are CasADi Functions compiled to C (``model.compiled``: cached on disk; CasADi's
-VM without a compiler) that run chunk by chunk, so one library serves every grid size.
+The rows (``stages``), the projections and both sweeps run compiled from C (``native``: built
+once per machine, cached on disk). Without a C compiler the projections run in NumPy and the
+sweeps as CasADi Functions on its VM, chunk by chunk (the same steps: bit-identical results on
+the bench's and 100 random problems).
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ import casadi as ca
 import numpy as np
 
 from capaman_opt.model import compiled
+from capaman_opt.timing import native
 from capaman_opt.timing.schedules import CONST, LINEAR, RAMP_IN, RAMP_OUT, Grid
 
 BIG = 1e30  # stands for an infinite bound (0 * BIG stays 0 in the sweeps, 0 * inf would not)
@@ -157,9 +160,27 @@ def _stages_uniform(families: list[Family], counts: list[int], n: int, lb: np.nd
     return Stages(P, Q, S, np.asarray(lb, float), np.minimum(np.asarray(ub, float), BIG))
 
 
+def _stages_native(lib, families: list[Family], counts: list[int], n: int, lb: np.ndarray, ub: np.ndarray) -> Stages:
+    """``_stages_uniform`` compiled (``native.stage_rows``: the same rows in the same order)."""
+    cat = [native.f64(np.concatenate([getattr(f, a).ravel() for f in families] or [np.zeros(0)]))
+           for a in ("u", "w", "gamma")]  # fmt: skip
+    size = n * max(6 * sum(counts), 1)
+    P, Q, S = np.empty(size), np.empty(size), np.empty(size)
+    width = lib.stage_rows(n, len(families), np.asarray(counts, np.int32), *cat,
+                           native.f64([f.lo for f in families]), native.f64([f.hi for f in families]),
+                           ZERO, SAME, BIG, P, Q, S)  # fmt: skip
+    if width < 0:
+        raise MemoryError("reachability pass: out of memory")
+    P, Q, S = (a[: n * width].reshape(n, width) for a in (P, Q, S))
+    return Stages(P, Q, S, np.asarray(lb, float), np.minimum(np.asarray(ub, float), BIG))
+
+
 def stages(families: list[Family], ip: np.ndarray, n: int, lb: np.ndarray, ub: np.ndarray) -> Stages:
     """The half-planes of every interval from the limit families (each finite bound is one)."""
     counts = _uniform(families, ip, n)
+    lib = native.library()
+    if counts is not None and lib is not None:
+        return _stages_native(lib, families, counts, n, lb, ub)
     if counts is not None:
         return _stages_uniform(families, counts, n, lb, ub)
     iv, p, q, s = [], [], [], []
@@ -385,7 +406,11 @@ def _forward(st: Stages, hi: np.ndarray, fwd: ca.Function, w: int, b0: float) ->
 
 
 def reach(st: Stages) -> Reach:
-    """The least-time b on the grid: backward pass of controllable sets, forward greedy pass."""
+    """The least-time b on the grid: backward pass of controllable sets, forward greedy pass (compiled,
+    ``native.reach_pass``, when it is; else the projections in NumPy and the sweeps as CasADi Functions)."""
+    lib = native.library()
+    if lib is not None:
+        return _reach_native(lib, st)
     n, width = st.p.shape
     w = width_for(width)
     back, fwd = kernels(w)
@@ -404,3 +429,16 @@ def reach(st: Stages) -> Reach:
     real = st.s < BIG / 2
     resid = float(np.max(np.where(real, res / scale, 0.0), initial=0.0))
     return Reach(b, lo, hi, None, resid)
+
+
+def _reach_native(lib, st: Stages) -> Reach:
+    n, w = st.p.shape
+    lo, hi, b, resid = np.empty(n + 1), np.empty(n + 1), np.empty(n + 1), np.zeros(1)
+    f64 = native.f64
+    empty = lib.reach_pass(n, w, f64(st.p), f64(st.q), f64(st.s), f64(st.lb), f64(st.ub), ZERO, EMPTY_TOL, BIG, lo, hi,
+                           b, resid)  # fmt: skip
+    if empty == -2:
+        raise MemoryError("reachability pass: out of memory")
+    if empty >= 0:
+        return Reach(None, lo, hi, empty)
+    return Reach(b, lo, hi, None, float(resid[0]))
