@@ -187,6 +187,25 @@ class Rows:
             return ca.SX(0, 1)
         return ca.vertcat(*self._exprs)
 
+    def locate(self, family: str, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Crank (1..3, 0 for a family without cranks; -1 where unknown) and point of several rows of one
+        family (indices within it), as ``explain`` gives them one by one."""
+        f = self._families[family]
+        rows = np.asarray(rows, dtype=int)
+        if f.explainer is not None:
+            infos = [f.explainer(int(j)) for j in rows]
+            return (np.array([-1 if i.crank is None else i.crank for i in infos], dtype=int),
+                    np.array([-1 if i.point is None else i.point for i in infos], dtype=int))  # fmt: skip
+        per = f.count // f.cranks
+        crank = rows // per + 1 if f.cranks > 1 else np.zeros(len(rows), int)
+        i = rows % per
+        if f.points is None:
+            return crank, i
+        pts, point = np.asarray(f.points, dtype=int), i.copy()
+        inside = i < len(pts)
+        point[inside] = pts[i[inside]]
+        return crank, point
+
     def explain(self, row: int) -> RowInfo:
         """The family, crank and point of one row of ``g``."""
         for name, f in self._families.items():
@@ -367,6 +386,25 @@ class NLP:
             solve_s=solve_s,
             stats={k: v for k, v in st.items() if k != "iterations"},
         )
+
+    def locate(self, family: str, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Crank (1..3, 0 for a family without cranks; -1 where unknown) and point of several rows of one
+        family (indices within it), as ``explain`` gives them one by one."""
+        f = self._families[family]
+        rows = np.asarray(rows, dtype=int)
+        if f.explainer is not None:
+            infos = [f.explainer(int(j)) for j in rows]
+            return (np.array([-1 if i.crank is None else i.crank for i in infos], dtype=int),
+                    np.array([-1 if i.point is None else i.point for i in infos], dtype=int))  # fmt: skip
+        per = f.count // f.cranks
+        crank = rows // per + 1 if f.cranks > 1 else np.zeros(len(rows), int)
+        i = rows % per
+        if f.points is None:
+            return crank, i
+        pts, point = np.asarray(f.points, dtype=int), i.copy()
+        inside = i < len(pts)
+        point[inside] = pts[i[inside]]
+        return crank, point
 
     def explain(self, row: int) -> RowInfo:
         """The family, crank and point of one constraint row."""

@@ -317,16 +317,20 @@ def _least_time_table(print_line: Callable[[str], None], model: Model, quick: bo
                 f"({100 * (c['T'] / c['T_ref'] - 1):+.5f} %)"
             )
     print_line(f"timing: least time, worst ratio to TOPP-RA over those paths: {worst:.2f} (goal <= 1)")
-    _random_worst(print_line, model, 40 if quick else 200)
+    _random_worst(print_line, model, 40 if quick else 1000, n=40)  # the grid of test_random_paths
+    if not quick:
+        _random_worst(print_line, model, 200, n=200)
 
 
 def _random_worst(print_line: Callable[[str], None], model: Model, count: int, n: int = 100) -> None:
-    """Random least-time problems (seeded): the worst ratio of solve times, least-time difference, excess."""
+    """Random least-time problems (seeded): the worst ratio of solve times (and how many are above 1),
+    the worst least-time difference, the worst dense excess."""
     from capaman_opt.bench import toppra_ref
 
     rng = np.random.default_rng(23)
     ratio = gap = excess = (-math.inf, None)
-    done = 0
+    done = slower = 0
+    ratios = []
     while done < count:
         path, lim = toppra_ref.random_problem(rng, model)
         try:
@@ -336,13 +340,16 @@ def _random_worst(print_line: Callable[[str], None], model: Model, count: int, n
         r = T.solve(T.TimingProblem(path, lim, model=model), T.Transcription(grid_points=n))
         over = max((-ch.margin_rel for ch in r.checks if ch.name in ("torque", "speed", "accel")), default=-1.0)
         done += 1
-        ratio = max(ratio, (c["ours"] / c["theirs"], done))
+        ratios.append(c["ours"] / c["theirs"])
+        slower += ratios[-1] > 1
+        ratio = max(ratio, (ratios[-1], done))
         gap = max(gap, (abs(c["T"] / c["T_ref"] - 1), done))
         excess = max(excess, (over, done))
     print_line(
-        f"timing: {count} random least-time problems (seed 23, N = {n}, 2-6 waypoints, linear and spline): worst "
-        f"time ratio to TOPP-RA {ratio[0]:.2f} (problem {ratio[1]}), worst |least time / TOPP-RA's - 1| "
-        f"{gap[0]:.2e} (problem {gap[1]}), worst dense excess {excess[0]:+.2e} of a limit (problem {excess[1]})"
+        f"timing: {count} random least-time problems (seed 23, N = {n}, 2-6 waypoints, linear and spline): "
+        f"time ratio to TOPP-RA median {np.median(ratios):.2f}, worst {ratio[0]:.2f} (problem {ratio[1]}), "
+        f"{slower} above 1; worst |least time / TOPP-RA's - 1| {gap[0]:.2e} (problem {gap[1]}, never above "
+        f"TOPP-RA's: test_random_paths), worst dense excess {excess[0]:+.2e} of a limit (problem {excess[1]})"
     )
 
 
@@ -362,11 +369,25 @@ def _solve_steps(print_line: Callable[[str], None], model: Model) -> None:
     pass_s = res.stats["min_time_solve_s"]
     print_line(
         f"timing: timing.solve, issue 23's least time at N = 1000: {1e3 * best:.1f} ms ({steps} ms); the pass "
-        f"{1e3 * pass_s:.1f} ms (ratio {best / pass_s:.2f}, goal <= 3)"
+        f"{1e3 * pass_s:.1f} ms (ratio {best / pass_s:.2f}, goal <= 3); the rest is the model on the grid "
+        "(checks), on the dense check's 10 samples an interval (dense) and the binding limits' words (result)"
     )
     wall = _optimise_wall_toml(ISSUE_TOML, 3)
+    floor = _fresh_import_s("import capaman_opt.cli, capaman_opt.commands.optimise", 3)
+    plots = _fresh_import_s("import matplotlib; matplotlib.use('Agg'); import matplotlib.figure", 3)
     print_line(f"timing: capaman-opt optimise of issue 23's least time at N = 1000 with its figures: {wall:.2f} s "
-               "wall, fresh process (goal <= 1 s)")  # fmt: skip
+               f"wall, fresh process (goal <= 1 s); of it, Python with the verb's imports {floor:.2f} s and "
+               f"matplotlib's import {plots:.2f} s, each in a fresh process")  # fmt: skip
+
+
+def _fresh_import_s(code: str, repeats: int) -> float:
+    """Best wall time of ``python -c code`` in a fresh process (s): the start-up floor of a verb."""
+    best = math.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)
+        best = min(best, time.perf_counter() - t0)
+    return best
 
 
 ISSUE_TOML = """name = "issue23_least_time"

@@ -24,7 +24,7 @@ from capaman_opt.model import compiled
 from capaman_opt.model.model import Model
 from capaman_opt.timing.paths import CrankPath
 
-_COEF = PerModel(1)  # model -> its coefficient Function (compiled once)
+_COEF = PerModel(2)  # model -> its coefficient Functions (with and without the rates; compiled once)
 _COEF_MAPS = PerModel(8)  # model -> that Function mapped, by sample count: a few grid sizes at a time
 COEF_NAMES = ("g", "m", "c", "dg", "dm", "dc")
 
@@ -35,13 +35,23 @@ def _coef_function(model: Model) -> ca.Function:
     return _COEF.get(model, "coefficients", lambda: _build_coef_function(model))
 
 
-def _build_coef_function(model: Model) -> ca.Function:
+def _static_function(model: Model) -> ca.Function:
+    """(alpha, alpha', alpha'') -> g, m, c in one Function: its three torques share the kinematics
+    (``cse``: a third of the instructions of three calls of ``tau_fun``)."""
+    return _COEF.get(model, "static", lambda: _build_coef_function(model, rates=False))
+
+
+def _build_coef_function(model: Model, rates: bool = True) -> ca.Function:
     al, d1, d2, d3 = (ca.SX.sym(n, 3) for n in ("alpha", "d1", "d2", "d3"))
     z = ca.SX.zeros(3)
     tau = model.tau_fun
     g = tau(al, z, z)
     m0 = tau(al, z, d1)
     c0 = tau(al, d1, d2)
+    if not rates:
+        f = ca.Function("path_coefficients_static", [al, d1, d2], [g, m0 - g, c0 - g], ["alpha", "d1", "d2"],
+                        list(COEF_NAMES[:3]), {"cse": True})  # fmt: skip
+        return compiled.compile_function(f) if model.compiled else f
     # Derivatives along the path by forward AD (for torque-rate limits).
     dg = ca.jtimes(g, al, d1)
     dm = ca.jtimes(m0, ca.vertcat(al, d1), ca.vertcat(d1, d2)) - dg
@@ -69,18 +79,16 @@ def path_coefficients(
     -------
     dict of (n, 3) arrays: ``alpha``, ``d1``, ``d2``, ``d3`` (path derivatives, rad),
     ``g``, ``m``, ``c`` (N m) and, with ``rates``, ``dg``, ``dm``, ``dc`` (their
-    sigma-derivatives, N m). Evaluated by compiled code (the model's torques: three calls
-    without ``rates``), so a few microseconds per point.
+    sigma-derivatives, N m). Evaluated by compiled code, so a microsecond or two per point.
     """
     sigma = np.atleast_1d(np.asarray(sigma, float))
     al, d1, d2, d3 = path.derivs(sigma) if side is None else path.side_derivs(sigma, side)
     res = {"alpha": al, "d1": d1, "d2": d2, "d3": d3}
-    if not rates:
-        z = np.zeros_like(al)
-        g = model.torques(al, z, z)
-        res.update(g=g, m=model.torques(al, z, d1) - g, c=model.torques(al, d1, d2) - g)
-        return res
     n = len(sigma)
+    if not rates:
+        mapped = _COEF_MAPS.get(model, ("static", n), lambda: _static_function(model).map(n, "serial"))
+        res.update(zip(COEF_NAMES, compiled.buffer_call(mapped, [al, d1, d2], n), strict=False))
+        return res
     mapped = _COEF_MAPS.get(model, n, lambda: _coef_function(model).map(n, "serial"))
     out = compiled.buffer_call(mapped, [al, d1, d2, d3], n)
     res.update(zip(COEF_NAMES, out, strict=True))

@@ -116,12 +116,10 @@ def _binding(sol, families: tuple[str, ...]) -> list[tuple[str, str, np.ndarray]
     for fam in rows.families():
         if fam not in families:
             continue
-        start = rows.slice(fam).start
-        act = np.flatnonzero(_active(sol, fam, peak))
-        infos = [rows.explain(start + int(j)) for j in act]
+        crank, point = rows.locate(fam, np.flatnonzero(_active(sol, fam, peak)))
         key = "min_peak_torque" if fam in PEAK_FAMILIES else LIMIT_KEYS[fam]
         for k in (1, 2, 3):
-            pts = np.array([i.point for i in infos if i.crank == k], dtype=int)
+            pts = point[crank == k]
             label = f"{FAMILY_WORDS[fam]} of crank {k}"
             if pts.size == 0 or label in reported:
                 continue
