@@ -43,6 +43,9 @@ NEAR = 0.03  # rows within this fraction of b of their bound at the start enter 
 # paths need 0.03 at N = 200 to close in one round, 0.005 at N = 1000). A row the result breaks is added anyway.
 NEAR_N = 200
 SHRINK = 0.999  # the start: the greedy profile scaled into the interior of the rows
+# A corrector step the centrality guard cut below this fraction of the step to the boundary is replaced by a pure
+# centring step (sigma = 1): repeated cuts stalled the iteration on 2 of 1,000 random problems (80 steps of 1e-6).
+STALL = 0.1
 
 
 def kernels() -> tuple[ca.Function, ca.Function]:
@@ -254,8 +257,8 @@ def _ipm(every: Rows, keep: np.ndarray, c: np.ndarray, fixed: np.ndarray, start:
     np.cumsum(np.count_nonzero(keep, axis=1), out=at[1:])
     p, q, s = (a.ravel()[idx] for a in (every.p, every.q, every.s))
     x, out = np.array(start, dtype=float), np.zeros(4)
-    if lib.chain_ipm(n, at, p, q, s, native.f64(c), native.f64(fixed), x, floor, SHRINK, MU0, GAP, CENTRAL,
-                     MAX_ITER, out) != 0:  # fmt: skip
+    if native.call(lib.chain_ipm, n, at, p, q, s, c, fixed, x, floor, SHRINK, MU0, GAP, CENTRAL, STALL, MAX_ITER,
+                   out) != 0:  # fmt: skip
         raise MemoryError("chain interior point: out of memory")
     return ChainResult(x, float(out[0]), int(out[3]), bool(out[2]), float(out[1]))
 
@@ -290,9 +293,12 @@ def _ipm_numpy(R: Rows, c: np.ndarray, fixed: np.ndarray, start: np.ndarray, flo
         a_aff = min(1.0, _to_boundary(z, dza), _to_boundary(lam + pad, dla))
         sigma = (float(np.einsum("ij,ij->", z + a_aff * dza, lam + a_aff * dla)) / m / mu) ** 3
         dx, dl, dz = nw.step(mk * (z * lam + dza * dla - sigma * mu))  # corrector, centred
-        alpha = _centred_step(
-            z, lam, dz, dl, mk, min(1.0, 0.995 * min(_to_boundary(z, dz), _to_boundary(lam + pad, dl)))
-        )
+        a_max = min(1.0, 0.995 * min(_to_boundary(z, dz), _to_boundary(lam + pad, dl)))
+        alpha = _centred_step(z, lam, dz, dl, mk, a_max)
+        if alpha < STALL * a_max:  # the products left the centre: step back to it instead (sigma = 1)
+            dx, dl, dz = nw.step(mk * (z * lam - mu))
+            a_max = min(1.0, 0.995 * min(_to_boundary(z, dz), _to_boundary(lam + pad, dl)))
+            alpha = _centred_step(z, lam, dz, dl, mk, a_max)
         x = np.where(fixed, 0.0, x + alpha * dx)
         z, lam = z + alpha * dz, lam + alpha * dl
     return ChainResult(np.where(fixed, 0.0, np.maximum(x, 0.0)), f, it, False, gap / max(f, 1e-300))

@@ -103,7 +103,7 @@ def run(method: Method, progress: Progress | None = None) -> TimingResult:
     main = None
     if r.kind == "min_time" or (target is not None and timing_limits(pb.limits)):
         mt = method.solve("min_time", None, start, progress, "least feasible duration")
-        r.extra.update(min_time_solve_s=mt.solve_s, min_time_iterations=mt.iterations)
+        r.extra.update(min_time_solve_s=mt.solve_s, min_time_iterations=mt.iterations, min_time_solver=mt.solver)
         if not mt.success or mt.schedule is None:
             return _failed(r, mt)
         r.t_min = mt.schedule.duration

@@ -95,6 +95,44 @@ static void recover(int n, const int *at, const double *P, const double *Q, cons
     *bl = wl > 0 ? 1.0 / wl : INFINITY;
 }
 
+/* The corrector's right-hand side: rcz = (z lam + dza dla - target) / z (without dza dla when NULL)
+ * and rhs = base + G^T rcz (0 at the fixed nodes) */
+static void corrector(int n, const int *at, const double *P, const double *Q, const double *z, const double *lam,
+                      const double *dza, const double *dla, double target, const double *iz, const double *fixed,
+                      const double *base, double *rcz, double *rhs)
+{
+    double carry = 0.0;
+    for (int i = 0; i < n; i++) {
+        double sp = 0.0, sq = 0.0;
+        for (int k = at[i]; k < at[i + 1]; k++) {
+            rcz[k] = (z[k] * lam[k] + (dza ? dza[k] * dla[k] : 0.0) - target) * iz[k];
+            sp += P[k] * rcz[k];
+            sq += Q[k] * rcz[k];
+        }
+        rhs[i] = fixed[i] != 0.0 ? 0.0 : base[i] + carry + sp;
+        carry = sq;
+    }
+    rhs[n] = fixed[n] != 0.0 ? 0.0 : base[n] + carry;
+}
+
+/* The step from `alpha`, halved until no product z lam falls below `central` of their mean: a pair
+ * running to (0, 0) together (where the optimum is degenerate) would end the iteration in 0 / 0 */
+static double centred(int m, const double *z, const double *lam, const double *dz, const double *dl, double alpha,
+                      double central)
+{
+    for (int h = 0; h < 20; h++) {
+        double lo = INFINITY, sum = 0.0;
+        for (int k = 0; k < m; k++) {
+            const double zl = (z[k] + alpha * dz[k]) * (lam[k] + alpha * dl[k]);
+            sum += zl;
+            if (zl < lo) lo = zl;
+        }
+        if (lo >= central * sum / m) break;
+        alpha *= 0.5;
+    }
+    return alpha;
+}
+
 /* chain_ipm: the least-time b from a feasible profile,
  *
  *     min sum_i c_i / (sqrt x_i + sqrt x_i+1)   s.t.   P x_i + Q x_i+1 <= S  (rows of interval i).
@@ -110,7 +148,7 @@ static void recover(int n, const int *at, const double *P, const double *Q, cons
  */
 int chain_ipm(int n, const int *at, const double *P, const double *Q, const double *S, const double *c,
               const double *fixed, double *x, double floor_, double shrink, double mu0, double gap_tol,
-              double central, int max_iter, double *out)
+              double central, double stall, int max_iter, double *out)
 {
     const int n1 = n + 1, m = at[n];
     double *buf = malloc(sizeof(double) * (11 * (size_t)m + 14 * (size_t)n1));
@@ -199,33 +237,21 @@ int chain_ipm(int n, const int *at, const double *P, const double *Q, const doub
         for (int k = 0; k < m; k++) sa += (z[k] + a_aff * dza[k]) * (lam[k] + a_aff * dla[k]);
         const double sg = sa / m / mu, sigma = sg * sg * sg;
         /* corrector, centred: rc = z lam + dza dla - sigma mu */
-        double carry = 0.0;
-        for (int i = 0; i < n; i++) {
-            double sp = 0.0, sq = 0.0;
-            for (int k = at[i]; k < at[i + 1]; k++) {
-                rcz[k] = (z[k] * lam[k] + dza[k] * dla[k] - sigma * mu) * iz[k];
-                sp += P[k] * rcz[k];
-                sq += Q[k] * rcz[k];
-            }
-            rhs[i] = fixed[i] != 0.0 ? 0.0 : base[i] + carry + sp;
-            carry = sq;
-        }
-        rhs[n] = fixed[n] != 0.0 ? 0.0 : base[n] + carry;
+        corrector(n, at, P, Q, z, lam, dza, dla, sigma * mu, iz, fixed, base, rcz, rhs);
         solve(n1, off, inv, cp, rhs, dx, rr);
         recover(n, at, P, Q, dx, d, rp, rcz, iz, il, dl, dz, &bz, &bl);
-        double alpha = 1.0, t = 0.995 * (bz < bl ? bz : bl);
-        if (t < alpha) alpha = t;
-        /* halved until no product z lam falls below `central` of their mean: a pair running to (0, 0)
-         * together (where the optimum is degenerate) would end the iteration in 0 / 0 */
-        for (int h = 0; h < 20; h++) {
-            double lo = INFINITY, sum = 0.0;
-            for (int k = 0; k < m; k++) {
-                const double zl = (z[k] + alpha * dz[k]) * (lam[k] + alpha * dl[k]);
-                sum += zl;
-                if (zl < lo) lo = zl;
-            }
-            if (lo >= central * sum / m) break;
-            alpha *= 0.5;
+        double a_max = 1.0, t = 0.995 * (bz < bl ? bz : bl);
+        if (t < a_max) a_max = t;
+        double alpha = centred(m, z, lam, dz, dl, a_max, central);
+        if (alpha < stall * a_max) {
+            /* the products left the centre: step back to it instead (sigma = 1, no second-order term) */
+            corrector(n, at, P, Q, z, lam, NULL, NULL, mu, iz, fixed, base, rcz, rhs);
+            solve(n1, off, inv, cp, rhs, dx, rr);
+            recover(n, at, P, Q, dx, d, rp, rcz, iz, il, dl, dz, &bz, &bl);
+            a_max = 1.0;
+            t = 0.995 * (bz < bl ? bz : bl);
+            if (t < a_max) a_max = t;
+            alpha = centred(m, z, lam, dz, dl, a_max, central);
         }
         for (int k = 0; k < n1; k++) x[k] = fixed[k] != 0.0 ? 0.0 : x[k] + alpha * dx[k];
         for (int k = 0; k < m; k++) {

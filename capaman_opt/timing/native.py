@@ -11,15 +11,18 @@ from __future__ import annotations
 
 import ctypes
 import functools
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from capaman_opt.model import compiled
 
 SOURCE = Path(__file__).with_name("least_time.c")
-_F64 = np.ctypeslib.ndpointer(np.float64, flags="C_CONTIGUOUS")
-_I32 = np.ctypeslib.ndpointer(np.int32, flags="C_CONTIGUOUS")
+# Arrays go in as bare addresses (``call``): numpy's ``ndpointer`` checks cost ~3 us an argument, a tenth
+# of a small solve's time.
+_F64 = _I32 = ctypes.c_void_p
 _INT, _DBL = ctypes.c_int, ctypes.c_double
 
 
@@ -35,7 +38,7 @@ def _library(jit: bool) -> ctypes.CDLL | None:
     if lib is None:
         return None
     dll = ctypes.CDLL(str(lib))
-    dll.chain_ipm.argtypes = [_INT, _I32, *[_F64] * 6, _DBL, _DBL, _DBL, _DBL, _DBL, _INT, _F64]
+    dll.chain_ipm.argtypes = [_INT, _I32, *[_F64] * 6, *[_DBL] * 6, _INT, _F64]
     dll.chain_ipm.restype = _INT
     dll.reach_pass.argtypes = [_INT, _INT, *[_F64] * 5, _DBL, _DBL, _DBL, _F64, _F64, _F64, _F64]
     dll.reach_pass.restype = _INT
@@ -44,6 +47,16 @@ def _library(jit: bool) -> ctypes.CDLL | None:
     return dll
 
 
-def f64(a: np.ndarray) -> np.ndarray:
-    """``a`` as a C-contiguous float64 array (no copy when it is one already)."""
-    return np.ascontiguousarray(a, dtype=np.float64)
+def call(fn: Callable[..., int], *args: Any) -> int:
+    """``fn(*args)`` with every array passed by address: integer arrays as C-contiguous int32, the others
+    (booleans too) as C-contiguous float64. Converted copies live until the call returns; an output must
+    already be C-contiguous float64, or C would write into such a copy."""
+    keep, conv = [], []
+    for a in args:
+        if isinstance(a, np.ndarray):
+            arr = np.ascontiguousarray(a, dtype=np.int32 if a.dtype.kind in "iu" else np.float64)
+            keep.append(arr)
+            conv.append(arr.__array_interface__["data"][0])
+        else:
+            conv.append(a)
+    return fn(*conv)

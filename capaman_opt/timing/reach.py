@@ -162,13 +162,12 @@ def _stages_uniform(families: list[Family], counts: list[int], n: int, lb: np.nd
 
 def _stages_native(lib, families: list[Family], counts: list[int], n: int, lb: np.ndarray, ub: np.ndarray) -> Stages:
     """``_stages_uniform`` compiled (``native.stage_rows``: the same rows in the same order)."""
-    cat = [native.f64(np.concatenate([getattr(f, a).ravel() for f in families] or [np.zeros(0)]))
-           for a in ("u", "w", "gamma")]  # fmt: skip
+    cat = [np.concatenate([getattr(f, a).ravel() for f in families] or [np.zeros(0)]) for a in ("u", "w", "gamma")]
     size = n * max(6 * sum(counts), 1)
     P, Q, S = np.empty(size), np.empty(size), np.empty(size)
-    width = lib.stage_rows(n, len(families), np.asarray(counts, np.int32), *cat,
-                           native.f64([f.lo for f in families]), native.f64([f.hi for f in families]),
-                           ZERO, SAME, BIG, P, Q, S)  # fmt: skip
+    width = native.call(lib.stage_rows, n, len(families), np.asarray(counts), *cat,
+                        np.array([f.lo for f in families], float), np.array([f.hi for f in families], float),
+                        ZERO, SAME, BIG, P, Q, S)  # fmt: skip
     if width < 0:
         raise MemoryError("reachability pass: out of memory")
     P, Q, S = (a[: n * width].reshape(n, width) for a in (P, Q, S))
@@ -434,9 +433,7 @@ def reach(st: Stages) -> Reach:
 def _reach_native(lib, st: Stages) -> Reach:
     n, w = st.p.shape
     lo, hi, b, resid = np.empty(n + 1), np.empty(n + 1), np.empty(n + 1), np.zeros(1)
-    f64 = native.f64
-    empty = lib.reach_pass(n, w, f64(st.p), f64(st.q), f64(st.s), f64(st.lb), f64(st.ub), ZERO, EMPTY_TOL, BIG, lo, hi,
-                           b, resid)  # fmt: skip
+    empty = native.call(lib.reach_pass, n, w, st.p, st.q, st.s, st.lb, st.ub, ZERO, EMPTY_TOL, BIG, lo, hi, b, resid)
     if empty == -2:
         raise MemoryError("reachability pass: out of memory")
     if empty >= 0:

@@ -74,7 +74,8 @@ def test_least_time_on_random_paths_against_toppra(model: Model) -> None:
         path, lim = toppra_ref.random_problem(rng, model)
         r = T.solve(T.TimingProblem(path, lim, model=model), T.Transcription(grid_points=N))
         assert r.optimal, f"problem {k}: {r.message}"
-        assert r.stats["solver"] == "reachability pass"
+        # the first least-time solve too: no interior point that stalled and went back to IPOPT
+        assert r.stats["solver"] == r.stats["min_time_solver"] == "reachability pass", f"problem {k}"
         grid = r.schedule.grid
         tight = {fam: r.stats["tightened"].get(fam, T.Transcription().tighten) for fam in ("torque", "speed", "accel")}
         ref = toppra_ref.Problem(model, path, grid.sigma, grid.stop, lim, tight)
