@@ -134,7 +134,7 @@ class IKResult:
 
 MAP_CACHE_SIZE = 32  # mapped Functions kept per Model
 COND_CACHE_SIZE = 4  # force-system condition arrays kept (see Model.condition_numbers)
-_THREAD_MIN = 20_000  # samples from which a batch is split over threads (below, thread start-up costs more)
+_THREAD_MIN = 20_000  # samples from which one map splits its batch over threads (below, thread start-up costs more)
 _THREADS = max(1, min(os.cpu_count() or 1, 8))
 
 
@@ -242,9 +242,9 @@ class Model:
         if n <= compiled_mod.EVAL_CHUNK or any(np.ndim(x) != 2 for x in inputs):
             return compiled_mod.buffer_call(self.mapped(name, n), list(inputs), n)
         # long batches: one map of a fixed size, chunk by chunk (a map per length costs more than the evaluation)
+        # (on every core: the pool's threads outlive the call, so two chunks already gain ~2x on two cores)
         chunk = compiled_mod.EVAL_CHUNK
-        threads = _THREADS if n >= _THREAD_MIN else 1
-        return compiled_mod.chunked_call(self.mapped(name, chunk), chunk, list(inputs), n, threads=threads)
+        return compiled_mod.chunked_call(self.mapped(name, chunk), chunk, list(inputs), n, threads=_THREADS)
 
     def cache_info(self) -> dict[str, int]:
         """How many mapped Functions (and their bound) and IK Functions this model holds."""
