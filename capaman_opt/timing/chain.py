@@ -14,10 +14,10 @@ So the optimum of
 (the NLP of ``path_nlp`` for min_time, exactly) is found by Mehrotra's predictor-corrector
 method from the greedy profile, shrunk into the interior. Every row touches two neighbouring
 nodes and every term of the objective too, so each Newton system reduces to a tridiagonal
-one: O(N) per iteration, 10-20 iterations to a duality gap below 1e-12 of the time. The
-iterations run compiled from C (``native.chain_ipm``: the same steps, ~5x faster than NumPy's
-~100 array operations an iteration); without a C compiler in NumPy, with a compiled Thomas
-sweep chunk by chunk like ``reach``'s.
+one: O(N) per iteration, 10-20 iterations to a duality gap below 1e-12 of the time. The rows,
+rounds and iterations run compiled from C (``native``'s ``chain_least_time``: the same steps,
+~5x faster than NumPy's ~100 array operations an iteration); without a C compiler in NumPy,
+with a compiled Thomas sweep chunk by chunk like ``reach``'s.
 """
 
 from __future__ import annotations
@@ -222,15 +222,17 @@ def least_time(st: Stages, c: np.ndarray, fixed: np.ndarray, start: np.ndarray) 
     fixed : (N+1,) nodes held at b = 0 (stops).
     start : (N+1,) a feasible profile (the greedy pass's), scaled into the interior to start.
     """
+    lib = native.library()
+    if lib is not None:  # the same steps compiled
+        return _least_time_native(lib, st, c, fixed, start)
     every = all_rows(st, fixed)
     x0 = np.where(fixed, 0.0, start)
     size = (x0[:-1] + x0[1:])[:, None] + 1e-300  # how far b may move, about
     slack = every.s - every.gx(x0)
-    near = NEAR * min(1.0, NEAR_N / len(c))
-    keep = every.m & ((slack <= near * size) | (every.s == 0))  # b >= 0 always: it keeps sqrt(b) defined
+    keep = every.m & ((slack <= _near(len(c)) * size) | (every.s == 0))  # b >= 0 always: it keeps sqrt(b) defined
     its = 0
     for _ in range(3):
-        res = _ipm(every, keep, c, fixed, x0)
+        res = _ipm(take(every, keep), c, fixed, x0)
         its += res.iterations
         broken = every.m & ~keep & (every.gx(res.b) - every.s > 1e-12 * (size + np.abs(every.s)))
         if not res.converged or not broken.any():
@@ -241,30 +243,30 @@ def least_time(st: Stages, c: np.ndarray, fixed: np.ndarray, start: np.ndarray) 
     return res
 
 
-def _ipm(every: Rows, keep: np.ndarray, c: np.ndarray, fixed: np.ndarray, start: np.ndarray) -> ChainResult:
-    """Mehrotra's predictor-corrector on the rows of ``every`` where ``keep``, from the start (shrunk into
-    their interior): compiled (``native``: the same steps, the rows listed interval by interval) when
-    it is, else in NumPy."""
+def _near(n: int) -> float:
+    """How near binding (relative to b) a row must be at the start to enter the interior point."""
+    return NEAR * min(1.0, NEAR_N / n)
+
+
+def _floor(start: np.ndarray, fixed: np.ndarray) -> float:
     # Off zero where the greedy profile touches it (a zig-zag next to a rest point can): sqrt(b) there would
     # stall every step. Rows this breaks start at a small slack and are driven to feasibility.
-    floor = 1e-3 * float(np.median(start[~fixed])) if np.any(~fixed) else 0.0
-    lib = native.library()
-    if lib is None:
-        return _ipm_numpy(take(every, keep), c, fixed, start, floor)
-    n = len(c)
-    idx = np.flatnonzero(keep)  # row-major: interval by interval
-    at = np.zeros(n + 1, np.int32)
-    np.cumsum(np.count_nonzero(keep, axis=1), out=at[1:])
-    p, q, s = (a.ravel()[idx] for a in (every.p, every.q, every.s))
-    x, out = np.array(start, dtype=float), np.zeros(4)
-    if native.call(lib.chain_ipm, n, at, p, q, s, c, fixed, x, floor, SHRINK, MU0, GAP, CENTRAL, STALL, MAX_ITER,
-                   out) != 0:  # fmt: skip
+    return 1e-3 * float(np.median(start[~fixed])) if np.any(~fixed) else 0.0
+
+
+def _least_time_native(lib, st: Stages, c: np.ndarray, fixed: np.ndarray, start: np.ndarray) -> ChainResult:
+    """``least_time`` compiled (``native.chain_least_time``: its rows, rounds and interior point)."""
+    n, w = st.p.shape
+    x, out = np.empty(n + 1), np.zeros(4)
+    if native.call(lib.chain_least_time, n, w, st.p, st.q, st.s, st.ub, fixed, c, start, _near(n), BIG,
+                   _floor(start, fixed), SHRINK, MU0, GAP, CENTRAL, STALL, MAX_ITER, x, out) != 0:  # fmt: skip
         raise MemoryError("chain interior point: out of memory")
     return ChainResult(x, float(out[0]), int(out[3]), bool(out[2]), float(out[1]))
 
 
-def _ipm_numpy(R: Rows, c: np.ndarray, fixed: np.ndarray, start: np.ndarray, floor: float) -> ChainResult:
-    """``_ipm`` in NumPy."""
+def _ipm(R: Rows, c: np.ndarray, fixed: np.ndarray, start: np.ndarray) -> ChainResult:
+    """Mehrotra's predictor-corrector on the rows R from the start (shrunk into their interior)."""
+    floor = _floor(start, fixed)
     mk = R.m.astype(float)
     pad = 1.0 - mk  # the padding entries hold lam = 0 (and never move)
     x = np.where(fixed, 0.0, np.maximum(SHRINK * start, floor))

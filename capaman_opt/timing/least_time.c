@@ -269,6 +269,114 @@ int chain_ipm(int n, const int *at, const double *P, const double *Q, const doub
     return 0;
 }
 
+/* chain_least_time: ``chain.least_time`` -- every row of the grid (``chain.all_rows``: interval i's
+ * rows of the stages, P, Q, S (n, w), with the coefficients of fixed nodes dropped, then the bounds
+ * 0 <= x_i <= ub_i of its first node, and of the last node on the last interval), the ones within
+ * `near` of binding at `start` (and the rows x >= 0) into ``chain_ipm``; the rows its result breaks
+ * are added and it runs again (three rounds at most). `big` marks the stages' padding.
+ * x: the result; out = [f, gap / f, converged, iterations (summed)]. Returns 0, -1: out of memory.
+ */
+int chain_least_time(int n, int w, const double *P, const double *Q, const double *S, const double *ub,
+                     const double *fixed, const double *c, const double *start, double near, double big,
+                     double floor_, double shrink, double mu0, double gap_tol, double central, double stall,
+                     int max_iter, double *x, double *out)
+{
+    const int wt = w + 4, n1 = n + 1;
+    const size_t nw = (size_t)n * wt;
+    double *rp = malloc(sizeof(double) * 6 * nw), *x0 = malloc(sizeof(double) * n1);
+    char *real = malloc(2 * nw);
+    int *at = malloc(sizeof(int) * (size_t)(n + 1));
+    if (!rp || !x0 || !real || !at) {
+        free(rp);
+        free(x0);
+        free(real);
+        free(at);
+        return -1;
+    }
+    double *rq = rp + nw, *rs = rq + nw, *cp = rs + nw, *cq = cp + nw, *cs = cq + nw;
+    char *keep = real + nw;
+    for (int k = 0; k < n1; k++) x0[k] = fixed[k] != 0.0 ? 0.0 : start[k];
+    for (int i = 0; i < n; i++) {
+        for (int j = 0; j < wt; j++) {
+            const size_t e = (size_t)i * wt + j;
+            double p = 0.0, q = 0.0, sv = 1.0;
+            char m = 0;
+            if (j < w) {
+                const size_t e0 = (size_t)i * w + j;
+                p = fixed[i] != 0.0 ? 0.0 : P[e0];
+                q = fixed[i + 1] != 0.0 ? 0.0 : Q[e0];
+                m = S[e0] < big / 2 && (p != 0.0 || q != 0.0);
+                sv = S[e0];
+            } else {
+                const int b = j - w, node = b < 2 ? i : i + 1, last = i == n - 1;
+                const int free_ = fixed[node] == 0.0, up = free_ && ub[node] < big / 2;
+                if (b < 2 || last) {
+                    const double coef = (b % 2 == 0) ? -1.0 : 1.0;
+                    m = (b % 2 == 0) ? free_ : up;
+                    if (b < 2)
+                        p = coef;
+                    else
+                        q = coef;
+                    sv = (b % 2 == 0) ? 0.0 : (up ? ub[node] : 0.0);
+                }
+            }
+            if (!m) p = q = 0.0, sv = 1.0;
+            rp[e] = p;
+            rq[e] = q;
+            rs[e] = sv;
+            real[e] = m;
+            const double size = x0[i] + x0[i + 1] + 1e-300, slack = sv - (p * x0[i] + q * x0[i + 1]);
+            keep[e] = m && (slack <= near * size || sv == 0.0);
+        }
+    }
+    int its = 0, converged = 0, broken = 0;
+    for (int round = 0; round < 3; round++) {
+        int mcount = 0;
+        at[0] = 0;
+        for (int i = 0; i < n; i++) {
+            for (int j = 0; j < wt; j++) {
+                const size_t e = (size_t)i * wt + j;
+                if (!keep[e]) continue;
+                cp[mcount] = rp[e];
+                cq[mcount] = rq[e];
+                cs[mcount] = rs[e];
+                mcount++;
+            }
+            at[i + 1] = mcount;
+        }
+        for (int k = 0; k < n1; k++) x[k] = x0[k];
+        if (chain_ipm(n, at, cp, cq, cs, c, fixed, x, floor_, shrink, mu0, gap_tol, central, stall, max_iter, out)) {
+            free(rp);
+            free(x0);
+            free(real);
+            free(at);
+            return -1;
+        }
+        its += (int)out[3];
+        converged = out[2] != 0.0;
+        broken = 0;
+        for (int i = 0; i < n; i++) {
+            const double size = x0[i] + x0[i + 1] + 1e-300;
+            for (int j = 0; j < wt; j++) {
+                const size_t e = (size_t)i * wt + j;
+                if (!real[e] || keep[e]) continue;
+                if (rp[e] * x[i] + rq[e] * x[i + 1] - rs[e] > 1e-12 * (size + fabs(rs[e]))) {
+                    keep[e] = 1;
+                    broken = 1;
+                }
+            }
+        }
+        if (!converged || !broken) break;
+    }
+    out[2] = converged && !broken;
+    out[3] = its;
+    free(rp);
+    free(x0);
+    free(real);
+    free(at);
+    return 0;
+}
+
 /* ---------------------------------------------------------------- the reachability pass */
 
 /* whether some b_i+1 meets interval i's rows in both b_i and b_i+1 at b_i = x */

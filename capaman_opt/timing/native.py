@@ -1,5 +1,6 @@
-"""The least-time solves compiled from C (``least_time.c``): the reachability pass and the chain
-interior point, step for step as their NumPy forms in ``reach`` and ``chain``.
+"""The least-time solves compiled from C (``least_time.c``): the rows of the intervals
+(``stage_rows``), the reachability pass (``reach_pass``) and the chain interior point with its
+rounds of rows (``chain_least_time``), step for step as their NumPy forms in ``reach`` and ``chain``.
 
 Built once per machine into the cache of ``model.compiled`` (keyed by the source, the compiler
 and its flags) and loaded with ``ctypes``; without a C compiler (or with ``CAPAMAN_OPT_JIT=0``)
@@ -38,8 +39,8 @@ def _library(jit: bool) -> ctypes.CDLL | None:
     if lib is None:
         return None
     dll = ctypes.CDLL(str(lib))
-    dll.chain_ipm.argtypes = [_INT, _I32, *[_F64] * 6, *[_DBL] * 6, _INT, _F64]
-    dll.chain_ipm.restype = _INT
+    dll.chain_least_time.argtypes = [_INT, _INT, *[_F64] * 7, *[_DBL] * 8, _INT, _F64, _F64]
+    dll.chain_least_time.restype = _INT
     dll.reach_pass.argtypes = [_INT, _INT, *[_F64] * 5, _DBL, _DBL, _DBL, _F64, _F64, _F64, _F64]
     dll.reach_pass.restype = _INT
     dll.stage_rows.argtypes = [_INT, _INT, _I32, *[_F64] * 5, _DBL, _DBL, _DBL, _F64, _F64, _F64]
