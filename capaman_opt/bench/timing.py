@@ -4,7 +4,7 @@ On the paper's path (60 -> 120 -> 60 deg, straight in crank space) under a torqu
 speed limit:
 
 1. for 50, 200 and 1000 grid intervals (IPOPT at 1000 not in a quick run), the time to build
-   the solver (once per structure and process: the NLP for IPOPT, the compiled sweeps for
+   the solver (once per structure and process: the NLP for IPOPT, the compiled pass for
    the reachability pass), to
    compute the path data (the (a, b) coefficients, through the compiled model), to solve,
    and to solve again, for ``min_time`` (the reachability pass) and ``min_torque_squared``
@@ -217,10 +217,10 @@ def _targets(print_line: Callable[[str], None], keep: dict, topp: dict | None, q
     n = max(k[0] for k in keep)
     mt = keep[(n, "min_time", "auto")]
     first = keep[(min(k[0] for k in keep), "min_time", "auto")]
-    load = first["build"]  # the sweeps, loaded at first use
-    # compiled in this run: the machine's cache was cold (a second bench loads them in milliseconds)
-    loading = ("compiling the sweeps: the cache was cold, once per machine" if first["compiled"]
-               else "loading the compiled sweeps, once per process")  # fmt: skip
+    load = first["build"]  # the compiled pass, loaded at first use
+    # compiled in this run: the machine's cache was cold (a second bench loads it in milliseconds)
+    loading = ("compiling the pass: the cache was cold, once per machine" if first["compiled"]
+               else "loading the compiled pass, once per process")  # fmt: skip
     ipopt = keep.get((n, "min_time", "ipopt"))
     if topp is not None:
         ours, theirs = 1e3 * mt["solve"], 1e3 * topp["solve"]
@@ -282,7 +282,7 @@ def compare(model: Model, path: T.CrankPath, lim: Limits, n: int, repeats: int) 
     method.prepare()
     method.initial(1.0)
     pg = method.pass_grid()
-    path_pass.least_time(pg)  # the sweeps loaded
+    path_pass.least_time(pg)  # the compiled pass loaded
     ours, lt = math.inf, None
     for _ in range(repeats):
         t0 = time.perf_counter()
