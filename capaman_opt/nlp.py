@@ -213,11 +213,8 @@ class Rows:
                 j = row - f.start
                 if f.explainer is not None:
                     return f.explainer(j)
-                per = f.count // f.cranks
-                crank = j // per + 1 if f.cranks > 1 else None
-                i = j % per
-                point = int(f.points[i]) if f.points is not None and i < len(f.points) else i
-                return RowInfo(name, crank, point)
+                crank, point = self.locate(name, np.array([j]))
+                return RowInfo(name, int(crank[0]) if f.cranks > 1 else None, int(point[0]))
         raise IndexError(f"row {row} is beyond the {self.n} constraint rows")
 
 
@@ -386,25 +383,6 @@ class NLP:
             solve_s=solve_s,
             stats={k: v for k, v in st.items() if k != "iterations"},
         )
-
-    def locate(self, family: str, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Crank (1..3, 0 for a family without cranks; -1 where unknown) and point of several rows of one
-        family (indices within it), as ``explain`` gives them one by one."""
-        f = self._families[family]
-        rows = np.asarray(rows, dtype=int)
-        if f.explainer is not None:
-            infos = [f.explainer(int(j)) for j in rows]
-            return (np.array([-1 if i.crank is None else i.crank for i in infos], dtype=int),
-                    np.array([-1 if i.point is None else i.point for i in infos], dtype=int))  # fmt: skip
-        per = f.count // f.cranks
-        crank = rows // per + 1 if f.cranks > 1 else np.zeros(len(rows), int)
-        i = rows % per
-        if f.points is None:
-            return crank, i
-        pts, point = np.asarray(f.points, dtype=int), i.copy()
-        inside = i < len(pts)
-        point[inside] = pts[i[inside]]
-        return crank, point
 
     def explain(self, row: int) -> RowInfo:
         """The family, crank and point of one constraint row."""
