@@ -21,8 +21,8 @@ exact optimum. The controllable sets also tell where no timing exists (an empty 
 
 The rows (``stages``), the projections and both sweeps run compiled from C (``native``: built
 once per machine, cached on disk). Without a C compiler the projections run in NumPy and the
-sweeps as CasADi Functions on its VM, chunk by chunk (the same steps: bit-identical results on
-the bench's and 100 random problems).
+sweeps as CasADi Functions on its VM, chunk by chunk: the same steps, with bit-identical results
+(``tests/timing/test_native``).
 """
 
 from __future__ import annotations
