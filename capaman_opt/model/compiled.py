@@ -97,7 +97,7 @@ def _warn_once(message: str) -> None:
         log.warning(message)
 
 
-def library_key(fun: ca.Function, opt: str = "-O2", reverse: bool = False) -> str:
+def library_key(fun: ca.Function, opt: str = "-O2", reverse: bool = False, merge: bool = False) -> str:
     """The key a Function's library is named after, compiled at optimisation level ``opt``.
 
     It hashes the Function's serialised graph (a quarter of the time of generating its C, which
@@ -108,12 +108,14 @@ def library_key(fun: ca.Function, opt: str = "-O2", reverse: bool = False) -> st
     for part in (f"reverse={bool(reverse)}", ca.__version__, _compiler_id(), " ".join(_flags(opt))):
         h.update(b"\0")
         h.update(part.encode())
+    if merge:
+        h.update(b"\0cse")
     return h.hexdigest()[:24]
 
 
-def library_path(fun: ca.Function, opt: str = "-O2", reverse: bool = False) -> Path:
+def library_path(fun: ca.Function, opt: str = "-O2", reverse: bool = False, merge: bool = False) -> Path:
     """Where the library of a Function compiled at ``opt`` is cached (named after :func:`library_key`)."""
-    return cache_dir() / f"{fun.name()}_{library_key(fun, opt, reverse)}.so"
+    return cache_dir() / f"{fun.name()}_{library_key(fun, opt, reverse, merge)}.so"
 
 
 def c_source(fun: ca.Function, reverse: bool = False) -> str:
@@ -142,7 +144,17 @@ def _flags(opt: str) -> tuple[str, ...]:
     return FLAGS if opt == "-O2" else (opt, *FLAGS[1:])
 
 
-def compile_function(fun: ca.Function, opt: str = "-O2", reverse: bool = False) -> ca.Function:
+def merged(fun: ca.Function) -> ca.Function:
+    """An SX Function with its common subexpressions merged (CasADi's ``cse``): the same values in fewer
+    instructions (the inverse dynamics: 2,885 -> 1,678, ~20 % faster compiled). Merging takes ~8 ms a
+    Function, so it is done only to build a library (``compile_function(merge=True)``)."""
+    if not fun.is_a("SXFunction"):
+        return fun
+    args = fun.sx_in()
+    return ca.Function(fun.name(), args, fun.call(args), fun.name_in(), fun.name_out(), {"cse": True})
+
+
+def compile_function(fun: ca.Function, opt: str = "-O2", reverse: bool = False, merge: bool = False) -> ca.Function:
     """``fun`` as a compiled external Function (from the disk cache when there), else ``fun``.
 
     Parameters
@@ -150,16 +162,18 @@ def compile_function(fun: ca.Function, opt: str = "-O2", reverse: bool = False) 
     fun : an SX Function with numeric use (no free variables).
     opt : the optimisation level (e.g. "-O0" for a graph so large that -O2 would take minutes).
     reverse : compile its reverse derivative with it (see :func:`library_key`).
+    merge : compile ``merged(fun)`` (keyed by ``fun`` and the flag: a cached library costs no merge).
 
     Returns
     -------
     A Function with the same inputs and outputs, evaluated by compiled C; ``fun`` itself
     when compilation is off or fails (said once, as a warning).
     """
-    return compile_functions([fun], [opt], [reverse])[0]
+    return compile_functions([fun], [opt], [reverse], [merge])[0]
 
 
-def compile_functions(funs: list, opts: list | None = None, reverse: list | None = None) -> list:
+def compile_functions(funs: list, opts: list | None = None, reverse: list | None = None,
+                      merge: list | None = None) -> list:  # fmt: skip
     """Several Functions compiled as by :func:`compile_function`, the missing libraries built concurrently.
 
     Parameters
@@ -167,6 +181,7 @@ def compile_functions(funs: list, opts: list | None = None, reverse: list | None
     funs : SX Functions with numeric use.
     opts : the optimisation level of each (default "-O2" for all).
     reverse : whether each carries its reverse derivative (default False for all).
+    merge : whether each is compiled with its common subexpressions merged (default False for all).
 
     Returns
     -------
@@ -174,14 +189,15 @@ def compile_functions(funs: list, opts: list | None = None, reverse: list | None
     """
     opts = list(opts) if opts is not None else ["-O2"] * len(funs)
     revs = list(reverse) if reverse is not None else [False] * len(funs)
+    merges = list(merge) if merge is not None else [False] * len(funs)
     if not enabled():
         return list(funs)
     out = list(funs)
     todo = []
-    for i, (fun, opt, rev) in enumerate(zip(funs, opts, revs, strict=True)):
+    for i, (fun, opt, rev, mrg) in enumerate(zip(funs, opts, revs, merges, strict=True)):
         try:
-            lib = library_path(fun, opt, rev)
-            source = None if lib.is_file() else c_source(fun, rev)
+            lib = library_path(fun, opt, rev, mrg)
+            source = None if lib.is_file() else c_source(merged(fun) if mrg else fun, rev)
             todo.append((i, fun, lib, source, opt))
         except (OSError, RuntimeError) as e:
             _warn_once(f"compiling the model failed ({str(e).strip().splitlines()[-1][:200]}); using CasADi's VM")

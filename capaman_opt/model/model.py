@@ -202,7 +202,7 @@ class Model:
         """The Function ``name`` for numeric evaluation: compiled to C when ``compiled``, else the SX one."""
         if name not in self._numeric:
             fun = self._defined[name] if name in self._defined else getattr(self, name)
-            self._numeric[name] = compiled_mod.compile_function(_merged(fun)) if self.compiled else fun
+            self._numeric[name] = compiled_mod.compile_function(fun, merge=True) if self.compiled else fun
         return self._numeric[name]
 
     def define(self, name: str, build: Callable[[], ca.Function]) -> ca.Function:
@@ -454,16 +454,6 @@ class Model:
         """Crank torques (N, 3) in N m for (N, 3) angles, rates, accelerations (SI)."""
         a = _as_samples(alpha, "alpha")
         return self.run("tau_fun", a, _as_samples(alpha_dot, "alpha_dot"), _as_samples(alpha_ddot, "alpha_ddot"))[0]
-
-
-def _merged(fun: ca.Function) -> ca.Function:
-    """An SX Function with its common subexpressions merged (CasADi's ``cse``): the same values in
-    fewer instructions (the inverse dynamics: 2,885 -> 1,678, ~20 % faster compiled). Only the numeric
-    copies get it; the NLPs differentiate the Functions as built."""
-    if not fun.is_a("SXFunction"):
-        return fun
-    args = fun.sx_in()
-    return ca.Function(fun.name(), args, fun.call(args), fun.name_in(), fun.name_out(), {"cse": True})
 
 
 def _as_samples(x: np.ndarray, name: str) -> np.ndarray:

@@ -36,8 +36,8 @@ def _coef_function(model: Model) -> ca.Function:
 
 
 def _static_function(model: Model) -> ca.Function:
-    """(alpha, alpha', alpha'') -> g, m, c in one Function: its three torques share the kinematics
-    (``cse``: a third of the instructions of three calls of ``tau_fun``)."""
+    """(alpha, alpha', alpha'') -> g, m, c in one Function: compiled with its common subexpressions merged,
+    its three torques share the kinematics (a third of the instructions of three calls of ``tau_fun``)."""
     return _COEF.get(model, "static", lambda: _build_coef_function(model, rates=False))
 
 
@@ -50,8 +50,8 @@ def _build_coef_function(model: Model, rates: bool = True) -> ca.Function:
     c0 = tau(al, d1, d2)
     if not rates:
         f = ca.Function("path_coefficients_static", [al, d1, d2], [g, m0 - g, c0 - g], ["alpha", "d1", "d2"],
-                        list(COEF_NAMES[:3]), {"cse": True})  # fmt: skip
-        return compiled.compile_function(f) if model.compiled else f
+                        list(COEF_NAMES[:3]))  # fmt: skip
+        return compiled.compile_function(f, merge=True) if model.compiled else f
     # Derivatives along the path by forward AD (for torque-rate limits).
     dg = ca.jtimes(g, al, d1)
     dm = ca.jtimes(m0, ca.vertcat(al, d1), ca.vertcat(d1, d2)) - dg
