@@ -46,6 +46,10 @@ SHRINK = 0.999  # the start: the greedy profile scaled into the interior of the 
 # A corrector step the centrality guard cut below this fraction of the step to the boundary is replaced by a pure
 # centring step (sigma = 1): repeated cuts stalled the iteration on 2 of 1,000 random problems (80 steps of 1e-6).
 STALL = 0.1
+# After this many iterations without the gap halving, the corrector drops Mehrotra's second-order term for good:
+# on a nonlinear objective it can keep the iterates cycling (a row set where the gap stayed at 3e-4 for 80 steps
+# converges in 55 without it; on 130 other problems the iteration counts are the same).
+PLAIN_AFTER = 8
 
 
 def kernels() -> tuple[ca.Function, ca.Function]:
@@ -259,7 +263,8 @@ def _least_time_native(lib, st: Stages, c: np.ndarray, fixed: np.ndarray, start:
     n, w = st.p.shape
     x, out = np.empty(n + 1), np.zeros(4)
     if native.call(lib.chain_least_time, n, w, st.p, st.q, st.s, st.ub, fixed, c, start, _near(n), BIG,
-                   _floor(start, fixed), SHRINK, MU0, GAP, CENTRAL, STALL, MAX_ITER, x, out) != 0:  # fmt: skip
+                   _floor(start, fixed), SHRINK, MU0, GAP, CENTRAL, STALL, PLAIN_AFTER, MAX_ITER, x,
+                   out) != 0:  # fmt: skip
         raise MemoryError("chain interior point: out of memory")
     return ChainResult(x, float(out[0]), int(out[3]), bool(out[2]), float(out[1]))
 
@@ -275,6 +280,7 @@ def _ipm(R: Rows, c: np.ndarray, fixed: np.ndarray, start: np.ndarray) -> ChainR
     m = int(R.m.sum())
     lam = mk * (MU0 * _objective(x, c, fixed)[0] / m) / z
     it, gap, f = 0, np.inf, np.nan
+    best, since = np.inf, 0  # the least gap that halved the one before, and the iterations since
     for it in range(1, MAX_ITER + 1):
         f, grad, hd, ho = _objective(x, c, fixed)
         rd = np.where(fixed, 0.0, grad + R.gt(lam))
@@ -282,6 +288,7 @@ def _ipm(R: Rows, c: np.ndarray, fixed: np.ndarray, start: np.ndarray) -> ChainR
         gap = float(np.einsum("ij,ij->", z, lam))
         if not np.isfinite(gap):
             break
+        best, since = (gap, 0) if gap < 0.5 * best else (best, since + 1)
         # The gap bounds the time's excess over the optimum (with feasible rows); stationarity is left to
         # it: where active rows are nearly parallel their multipliers are ill-determined, not the profile.
         if gap <= GAP * f and float(np.max(np.abs(rp))) <= 1e-10 * scale:
@@ -294,7 +301,8 @@ def _ipm(R: Rows, c: np.ndarray, fixed: np.ndarray, start: np.ndarray) -> ChainR
         _, dla, dza = nw.step(z * lam)  # predictor (affine scaling)
         a_aff = min(1.0, _to_boundary(z, dza), _to_boundary(lam + pad, dla))
         sigma = (float(np.einsum("ij,ij->", z + a_aff * dza, lam + a_aff * dla)) / m / mu) ** 3
-        dx, dl, dz = nw.step(mk * (z * lam + dza * dla - sigma * mu))  # corrector, centred
+        second = dza * dla if since < PLAIN_AFTER else 0.0  # Mehrotra's term, while the gap keeps halving
+        dx, dl, dz = nw.step(mk * (z * lam + second - sigma * mu))  # corrector, centred
         a_max = min(1.0, 0.995 * min(_to_boundary(z, dz), _to_boundary(lam + pad, dl)))
         alpha = _centred_step(z, lam, dz, dl, mk, a_max)
         if alpha < STALL * a_max:  # the products left the centre: step back to it instead (sigma = 1)

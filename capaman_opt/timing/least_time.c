@@ -148,7 +148,7 @@ static double centred(int m, const double *z, const double *lam, const double *d
  */
 int chain_ipm(int n, const int *at, const double *P, const double *Q, const double *S, const double *c,
               const double *fixed, double *x, double floor_, double shrink, double mu0, double gap_tol,
-              double central, double stall, int max_iter, double *out)
+              double central, double stall, int plain_after, int max_iter, double *out)
 {
     const int n1 = n + 1, m = at[n];
     double *buf = malloc(sizeof(double) * (11 * (size_t)m + 14 * (size_t)n1));
@@ -174,8 +174,8 @@ int chain_ipm(int n, const int *at, const double *P, const double *Q, const doub
         }
     }
 
-    int it = 0, converged = 0;
-    double gap = INFINITY, f = NAN;
+    int it = 0, converged = 0, since = 0; /* iterations since the gap last halved the least before it */
+    double gap = INFINITY, f = NAN, best = INFINITY;
     for (it = 1; it <= max_iter; it++) {
         f = objective(n, x, c, fixed, grad, hd, ho, r, gn, hn);
         /* residuals, the gap, and the reduced Newton system (H + G^T D G) dx = -rd - G^T D rp + G^T (rc / z),
@@ -214,6 +214,12 @@ int chain_ipm(int n, const int *at, const double *P, const double *Q, const doub
         base[n] = carry_g;
         diag[n] = hd[n] + carry_d;
         if (!isfinite(gap)) break;
+        if (gap < 0.5 * best) {
+            best = gap;
+            since = 0;
+        } else {
+            since++;
+        }
         if (gap <= gap_tol * f && rpmax <= 1e-10 * scale) {
             converged = 1;
             break;
@@ -236,8 +242,11 @@ int chain_ipm(int n, const int *at, const double *P, const double *Q, const doub
         double sa = 0.0;
         for (int k = 0; k < m; k++) sa += (z[k] + a_aff * dza[k]) * (lam[k] + a_aff * dla[k]);
         const double sg = sa / m / mu, sigma = sg * sg * sg;
-        /* corrector, centred: rc = z lam + dza dla - sigma mu */
-        corrector(n, at, P, Q, z, lam, dza, dla, sigma * mu, iz, fixed, base, rcz, rhs);
+        /* corrector, centred: rc = z lam + dza dla - sigma mu (Mehrotra's term dza dla only while the gap keeps
+         * halving: on a nonlinear objective it can keep the iterates cycling) */
+        const int second = since < plain_after;
+        corrector(n, at, P, Q, z, lam, second ? dza : NULL, second ? dla : NULL, sigma * mu, iz, fixed, base, rcz,
+                  rhs);
         solve(n1, off, inv, cp, rhs, dx, rr);
         recover(n, at, P, Q, dx, d, rp, rcz, iz, il, dl, dz, &bz, &bl);
         double a_max = 1.0, t = 0.995 * (bz < bl ? bz : bl);
@@ -279,7 +288,7 @@ int chain_ipm(int n, const int *at, const double *P, const double *Q, const doub
 int chain_least_time(int n, int w, const double *P, const double *Q, const double *S, const double *ub,
                      const double *fixed, const double *c, const double *start, double near, double big,
                      double floor_, double shrink, double mu0, double gap_tol, double central, double stall,
-                     int max_iter, double *x, double *out)
+                     int plain_after, int max_iter, double *x, double *out)
 {
     const int wt = w + 4, n1 = n + 1;
     const size_t nw = (size_t)n * wt;
@@ -345,7 +354,8 @@ int chain_least_time(int n, int w, const double *P, const double *Q, const doubl
             at[i + 1] = mcount;
         }
         for (int k = 0; k < n1; k++) x[k] = x0[k];
-        if (chain_ipm(n, at, cp, cq, cs, c, fixed, x, floor_, shrink, mu0, gap_tol, central, stall, max_iter, out)) {
+        if (chain_ipm(n, at, cp, cq, cs, c, fixed, x, floor_, shrink, mu0, gap_tol, central, stall, plain_after,
+                      max_iter, out)) {
             free(rp);
             free(x0);
             free(real);

@@ -39,7 +39,7 @@ def _library(jit: bool) -> ctypes.CDLL | None:
     if lib is None:
         return None
     dll = ctypes.CDLL(str(lib))
-    dll.chain_least_time.argtypes = [_INT, _INT, *[_F64] * 7, *[_DBL] * 8, _INT, _F64, _F64]
+    dll.chain_least_time.argtypes = [_INT, _INT, *[_F64] * 7, *[_DBL] * 8, _INT, _INT, _F64, _F64]
     dll.chain_least_time.restype = _INT
     dll.reach_pass.argtypes = [_INT, _INT, *[_F64] * 5, _DBL, _DBL, _DBL, _F64, _F64, _F64, _F64]
     dll.reach_pass.restype = _INT

@@ -106,3 +106,38 @@ def test_interior_point_agrees_with_numpy(problems, monkeypatch: pytest.MonkeyPa
         # and the optimum is no slower than the greedy profile it started from
         z = np.zeros(pg.grid.n)
         assert got.time <= T.GridSchedule(pg.path, pg.grid, greedy, z, z).duration * (1 + 1e-12), name
+
+
+def _nth_random_grid(model: Model, seed: int, nth: int, n: int) -> T.PathMethod:
+    """The ``nth`` (1-based) random problem of ``seed`` that prepares, on a grid of n intervals."""
+    rng = np.random.default_rng(seed)
+    found = 0
+    while True:
+        path, lim = toppra_ref.random_problem(rng, model)
+        m = T.PathMethod(T.TimingProblem(path, lim, model=model), T.Transcription(grid_points=n))
+        try:
+            m.prepare()
+            m.initial(1.0)
+        except Exception:  # noqa: BLE001 - drawn out of reach: the next one
+            continue
+        found += 1
+        if found == nth:
+            return m
+
+
+@pytest.mark.parametrize("compiled_form", [True, False])
+def test_interior_point_does_not_cycle(model: Model, monkeypatch: pytest.MonkeyPatch, compiled_form: bool) -> None:
+    # Random problem 34 of seed 23 at N = 40 with the first rows taken within 0.06 of b: with Mehrotra's
+    # second-order term kept to the end, the iterates cycled with the gap at 3e-4 until the 80th step.
+    m = _nth_random_grid(model, 23, 34, 40)
+    pg = m.pass_grid()
+    st = reach.stages(path_pass.families(pg), pg.pts.ip, pg.grid.n, pg.node_lb, pg.node_ub)
+    greedy = reach.reach(st).b
+    c = np.where(pg.grid.types == CONST, 2.0, 3.0) * pg.grid.h
+    monkeypatch.setattr(chain, "_near", lambda n: 0.06)
+    if not compiled_form:
+        _numpy(monkeypatch)
+    got = chain.least_time(st, c, pg.grid.stop, greedy)
+    assert got.converged and got.gap <= chain.GAP, (got.iterations, got.gap)
+    z = np.zeros(pg.grid.n)
+    assert got.time <= T.GridSchedule(pg.path, pg.grid, greedy, z, z).duration
