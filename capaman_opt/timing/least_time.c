@@ -1,9 +1,11 @@
-/* The least-time solves of capaman_opt.timing, compiled (``timing.native`` loads them):
+/* The least-time solves of capaman_opt.timing, compiled (``timing.native`` loads them), each the
+ * same steps as its NumPy (and CasADi) form, which machines without a C compiler run:
  *
+ * - ``stage_rows``: the half-planes of every interval, ``reach._stages_uniform``;
  * - ``reach_pass``: the reachability pass of ``reach.reach`` (projections, backward sweep of the
- *   controllable sets, greedy forward sweep, the rows' residual), the same steps as its NumPy and
- *   CasADi form;
- * - ``chain_ipm``: the chain interior point of ``chain._ipm``, the same Mehrotra predictor-corrector.
+ *   controllable sets, greedy forward sweep, the rows' residual);
+ * - ``chain_least_time``: ``chain.least_time``, the rows near binding and the rounds that add broken
+ *   ones around ``chain_ipm``, the Mehrotra predictor-corrector of ``chain._ipm``.
  *
  * Why C: an iteration is ~100 array operations on arrays of a few thousand entries, where NumPy's
  * per-call overhead is most of the time.
@@ -73,8 +75,8 @@ static void solve(int n1, const double *e, const double *inv, const double *cp, 
     }
 }
 
-/* The steps (dlam, dz) from dx, with the largest steps to the boundary of z and lam (t: G dx;
- * rhs_over_z: the complementarity residual over z) */
+/* The steps (dl, dz) from dx (rcz: the complementarity residual over z), and the largest steps to
+ * the boundary of z and of lam (bz, bl; iz, il: 1 / z, 1 / lam) */
 static void recover(int n, const int *at, const double *P, const double *Q, const double *dx, const double *d,
                     const double *rp, const double *rcz, const double *iz, const double *il, double *dl, double *dz,
                     double *bz, double *bl)
