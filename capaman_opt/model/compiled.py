@@ -103,13 +103,16 @@ def library_key(fun: ca.Function, opt: str = "-O2", reverse: bool = False, merge
     It hashes the Function's serialised graph (a quarter of the time of generating its C, which
     only a build needs: :func:`c_source`), ``reverse``, CasADi's version, the compiler and the flags.
     """
-    h = hashlib.sha256()
-    h.update(fun.serialize().encode())
-    for part in (f"reverse={bool(reverse)}", ca.__version__, _compiler_id(), " ".join(_flags(opt))):
+    parts = [f"reverse={bool(reverse)}", ca.__version__, _compiler_id(), " ".join(_flags(opt))]
+    return _digest(fun.serialize(), *parts, *(["cse"] if merge else []))
+
+
+def _digest(text: str, *parts: str) -> str:
+    """24 hex digits of SHA-256 over ``text`` and the ``parts``, each after a NUL: a library's name."""
+    h = hashlib.sha256(text.encode())
+    for part in parts:
         h.update(b"\0")
         h.update(part.encode())
-    if merge:
-        h.update(b"\0cse")
     return h.hexdigest()[:24]
 
 
@@ -275,11 +278,7 @@ def compile_source(name: str, source: str) -> Path | None:
     """
     if not enabled():
         return None
-    h = hashlib.sha256(source.encode())
-    for part in (_compiler_id(), " ".join(FLAGS)):
-        h.update(b"\0")
-        h.update(part.encode())
-    lib = cache_dir() / f"{name}_{h.hexdigest()[:24]}.so"
+    lib = cache_dir() / f"{name}_{_digest(source, _compiler_id(), ' '.join(FLAGS))}.so"
     if not lib.is_file():
         errors = _build_all([(lib, source, "-O2")])
         if lib in errors:

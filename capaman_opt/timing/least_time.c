@@ -297,13 +297,8 @@ int chain_least_time(int n, int w, const double *P, const double *Q, const doubl
     double *rp = malloc(sizeof(double) * 6 * nw), *x0 = malloc(sizeof(double) * n1);
     char *real = malloc(2 * nw);
     int *at = malloc(sizeof(int) * (size_t)(n + 1));
-    if (!rp || !x0 || !real || !at) {
-        free(rp);
-        free(x0);
-        free(real);
-        free(at);
-        return -1;
-    }
+    int status = -1;
+    if (!rp || !x0 || !real || !at) goto done;
     double *rq = rp + nw, *rs = rq + nw, *cp = rs + nw, *cq = cp + nw, *cs = cq + nw;
     char *keep = real + nw;
     for (int k = 0; k < n1; k++) x0[k] = fixed[k] != 0.0 ? 0.0 : start[k];
@@ -357,13 +352,8 @@ int chain_least_time(int n, int w, const double *P, const double *Q, const doubl
         }
         for (int k = 0; k < n1; k++) x[k] = x0[k];
         if (chain_ipm(n, at, cp, cq, cs, c, fixed, x, floor_, shrink, mu0, gap_tol, central, stall, plain_after,
-                      max_iter, out)) {
-            free(rp);
-            free(x0);
-            free(real);
-            free(at);
-            return -1;
-        }
+                      max_iter, out))
+            goto done;
         its += (int)out[3];
         converged = out[2] != 0.0;
         broken = 0;
@@ -382,11 +372,13 @@ int chain_least_time(int n, int w, const double *P, const double *Q, const doubl
     }
     out[2] = converged && !broken;
     out[3] = its;
+    status = 0;
+done:
     free(rp);
     free(x0);
     free(real);
     free(at);
-    return 0;
+    return status;
 }
 
 /* ---------------------------------------------------------------- the reachability pass */
